@@ -1,0 +1,37 @@
+# Quick start: `make serve` and `make test` (each sets up .venv first when needed).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+
+.PHONY: install serve test lint typecheck clean system-deps
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	# torch first and pinned: any other version pulls several GB of CUDA wheels.
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+system-deps:
+	@# MuJoCo renders offscreen through EGL (Debian's libegl1 and libegl-mesa0).
+	@dpkg -s libegl1 libegl-mesa0 >/dev/null 2>&1 || { apt-get update -q && apt-get install -y -q libegl1 libegl-mesa0; }
+
+install: $(STAMP) system-deps
+
+serve: install
+	$(VENV)/bin/jenga explore
+
+lint: install
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+typecheck: install
+	$(VENV)/bin/mypy
+
+test: lint typecheck
+	$(VENV)/bin/pytest
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,1 @@
+"""Benchmarks behind ``jenga bench``: each returns a typed result with its figures."""

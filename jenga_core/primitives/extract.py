@@ -1,0 +1,211 @@
+"""The extract/place primitive: grasp a pushed-out block from the far side, pull it free, and
+place it on top of the tower at a random free slot.
+
+The grasp is a weld between a kinematic (mocap) gripper and the block, so the block is pulled
+out through the physics: friction with its neighbours can drag the tower, a block can slip.
+Once the block is clear of the tower the robot carries it through free space (a kinematic
+transfer, nothing is touched on the way), lowers it onto its slot through the physics,
+opens and lets the tower settle. The primitive is parametric: nothing in it is learned.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord
+from jenga_core.sim.blocks import BlockId, Position
+from jenga_core.sim.tower import TowerSim
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Extract/place settings (SI units)."""
+
+    trigger_displacement: float = 0.034
+    """A push hands over to extract/place once the block is out this far along its axis.
+
+    The paper triggers at "3/4 of its length" out; a 45 mm push cannot bring a 75 mm block
+    that far, so the trigger is 3/4 of the push's 45 mm travel (33.75 mm, rounded up)."""
+    min_protrusion: float = 0.030
+    """Extract/place refuses a block whose far end sticks out of the tower's footprint by less."""
+    pull_speed: float = 0.15
+    clearance: float = 0.006
+    """How far beyond the tower footprint the block's near end is pulled before transfer."""
+    lower_height: float = 0.002
+    """The block is brought this far above its slot, then lowered onto it."""
+    lower_speed: float = 0.02
+    settle_time: float = 0.25
+    max_grasp_slip: float = 0.005
+    """The block is dropped if it lags the gripper by more than this (metres)."""
+    max_placement_error: float = 0.008
+    """The block counts as placed if it settles within this distance of its slot."""
+    max_perturbation_increase: float = 0.002
+    """Tower disturbed if the perturbation rises by more than this (metres) during the move."""
+
+
+@dataclass
+class TopLayout:
+    """Which slots above the original tower hold placed blocks.
+
+    A slot is ``(layer, position)`` with ``layer >= spec.layers``; new layers alternate
+    orientation like the rest of the tower (layer parity decides).
+    """
+
+    first_layer: int
+    occupied: dict[tuple[int, int], int] = field(default_factory=dict)
+    """slot -> index of the block placed there."""
+
+    def current_layer(self) -> int:
+        if not self.occupied:
+            return self.first_layer
+        top = max(layer for layer, _ in self.occupied)
+        full = all((top, int(p)) in self.occupied for p in Position)
+        return top + 1 if full else top
+
+    def free_slots(self) -> list[tuple[int, int]]:
+        layer = self.current_layer()
+        return [(layer, int(p)) for p in Position if (layer, int(p)) not in self.occupied]
+
+
+def _slot_pose(sim: TowerSim, layout: TopLayout, slot: tuple[int, int], block: BlockId) -> np.ndarray:
+    """Centre (3,) of ``slot`` for ``block``: on the highest support of the layer below."""
+    layer, pos = slot
+    if layer - 1 < sim.spec.layers:
+        below = [BlockId(layer - 1, p).index for p in Position]
+    else:
+        below = [i for (lay, _), i in layout.occupied.items() if lay == layer - 1]
+    tops = []
+    for idx in below:
+        spec = sim.spec.blocks[idx]
+        tops.append(sim.data.xpos[sim.block_body(BlockId.from_index(idx))][2] + spec.height / 2)
+    centre = np.mean(sim.data.xpos[[sim.block_body(BlockId.from_index(i)) for i in below]], axis=0)
+    dim = sim.spec.block(block)
+    pitch = dim.width + sim.spec.config.side_gap
+    off = (pos - 1) * pitch
+    x, y = (centre[0], centre[1] + off) if layer % 2 == 0 else (centre[0] + off, centre[1])
+    return np.array([x, y, max(tops) + dim.height / 2])
+
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def extract_place(
+    sim: TowerSim,
+    block: BlockId,
+    layout: TopLayout,
+    rng: np.random.Generator,
+    config: ExtractConfig | None = None,
+) -> ExtractionRecord:
+    """Extract ``block`` (already pushed out along +its axis) and place it on top.
+
+    On success ``layout`` records the slot and the block's reference pose moves to it.
+    Returns how it went; the robot's gripper is parked again either way.
+    """
+    wall0 = time.perf_counter()
+    record = _extract_place(sim, block, layout, rng, config or ExtractConfig())
+    return replace(record, wall_time=time.perf_counter() - wall0)
+
+
+def _extract_place(
+    sim: TowerSim,
+    block: BlockId,
+    layout: TopLayout,
+    rng: np.random.Generator,
+    config: ExtractConfig,
+) -> ExtractionRecord:
+    before = sim.tower_perturbation(exclude=block)
+    pose = sim.block_pose(block)
+    dim = sim.spec.block(block)
+    axis = np.array([np.cos(pose.yaw), np.sin(pose.yaw), 0.0])
+    footprint = _footprint_half(sim)
+    free = layout.free_slots()
+    if protrusion(sim, block) < config.min_protrusion or not free:
+        return ExtractionRecord(
+            block.layer, int(block.position), ExtractionEnd.NOT_EXTRACTABLE, None, before, float("nan")
+        )
+
+    eq = sim.model.equality(f"grasp_{block}").id
+    dt = sim.physics.timestep
+    sim.data.mocap_pos[0] = pose.position
+    sim.data.mocap_quat[0] = pose.quaternion
+    sim.data.eq_active[eq] = 1
+
+    def fail(end: ExtractionEnd) -> ExtractionRecord:
+        sim.data.eq_active[eq] = 0
+        sim.data.mocap_pos[0] = sim.finger.park
+        sim.step_for(config.settle_time)
+        return ExtractionRecord(
+            block.layer, int(block.position), end, None, sim.tower_perturbation(exclude=block), float("nan")
+        )
+
+    # Pull along the axis until the near end is clear of the tower's footprint.
+    clear_at = footprint + config.clearance + dim.length / 2
+    need = clear_at - float(pose.position @ axis)
+    n_pull = max(1, round(max(need, 0.0) / config.pull_speed / dt))
+    start = pose.position.copy()
+    with sim.robot_in_contact():
+        for k in range(1, n_pull + 1):
+            sim.data.mocap_pos[0] = start + axis * need * k / n_pull
+            sim.step()
+            if np.linalg.norm(sim.data.xpos[sim.block_body(block)] - sim.data.mocap_pos[0]) > config.max_grasp_slip:
+                return fail(ExtractionEnd.DROPPED)
+    if sim.tower_perturbation(exclude=block) - before > config.max_perturbation_increase:
+        return fail(ExtractionEnd.TOWER_DISTURBED)
+
+    # Free-space transfer to just above a random free slot, turned to the slot's layer.
+    slot = free[int(rng.integers(len(free)))]
+    target = _slot_pose(sim, layout, slot, block)
+    yaw = 0.0 if slot[0] % 2 == 0 else np.pi / 2
+    above = target + np.array([0.0, 0.0, config.lower_height])
+    quat = _yaw_quat(yaw)
+    _teleport_block(sim, block, above, quat)
+    sim.data.mocap_pos[0] = above
+    sim.data.mocap_quat[0] = quat
+    n_lower = max(1, round(config.lower_height / config.lower_speed / dt))
+    with sim.robot_in_contact():
+        for k in range(1, n_lower + 1):
+            sim.data.mocap_pos[0] = above - np.array([0.0, 0.0, config.lower_height * k / n_lower])
+            sim.step()
+    sim.data.eq_active[eq] = 0
+    sim.data.mocap_pos[0] = sim.finger.park
+    sim.step_for(config.settle_time)
+
+    settled = sim.data.xpos[sim.block_body(block)]
+    error = float(np.linalg.norm(settled - target))
+    after = sim.tower_perturbation(exclude=block)
+    if error > config.max_placement_error:
+        return ExtractionRecord(block.layer, int(block.position), ExtractionEnd.DROPPED, slot, after, error)
+    layout.occupied[slot] = block.index
+    sim.set_block_reference(block)
+    if after - before > config.max_perturbation_increase:
+        return ExtractionRecord(block.layer, int(block.position), ExtractionEnd.TOWER_DISTURBED, slot, after, error)
+    return ExtractionRecord(block.layer, int(block.position), ExtractionEnd.PLACED, slot, after, error)
+
+
+def protrusion(sim: TowerSim, block: BlockId) -> float:
+    """How far (metres) the far end of ``block`` sticks out of the tower's footprint, along
+    its long axis (the direction pushes move it); negative while it is inside."""
+    pose = sim.block_pose(block)
+    axis = np.array([np.cos(pose.yaw), np.sin(pose.yaw), 0.0])
+    far_end = float(pose.position @ axis) + sim.spec.block(block).length / 2
+    return far_end - _footprint_half(sim)
+
+
+def _footprint_half(sim: TowerSim) -> float:
+    """Half the tower's footprint side (metres): half a block length, the widest."""
+    return max(b.length for b in sim.spec.blocks) / 2
+
+
+def _teleport_block(sim: TowerSim, block: BlockId, position: np.ndarray, quat: np.ndarray) -> None:
+    """Put a grasped block at a pose in free space, at rest."""
+    joint = sim.model.joint(f"free_{block}")
+    adr, dof = joint.qposadr[0], joint.dofadr[0]
+    sim.data.qpos[adr : adr + 3] = position
+    sim.data.qpos[adr + 3 : adr + 7] = quat
+    sim.data.qvel[dof : dof + 6] = 0.0
+    mujoco.mj_forward(sim.model, sim.data)

@@ -1,0 +1,301 @@
+"""The push primitive: move to a pre-contact pose, then advance 1 mm a step, up to 45 mm.
+
+At every step a :class:`PushPolicy` chooses the action ``a_t = (phi, w, v)`` from the state;
+each step yields one :class:`~jenga_core.primitives.records.Sample`. A force limit makes the
+robot retract by itself, so a stuck block is never shoved until the tower falls.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+
+from jenga_core.primitives.records import ACTION_DIM, PushEnd, PushRecord, Sample
+from jenga_core.sim.blocks import BlockId
+from jenga_core.sim.tower import TowerSim
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """How the push primitive moves (SI units)."""
+
+    step_length: float = 0.001
+    """Finger travel per sample: 1 mm."""
+    max_travel: float = 0.045
+    """Finger travel at most per push: 45 mm."""
+    speed: float = 0.05
+    """Finger speed while advancing, m/s."""
+    settle_time: float = 0.0
+    """Extra time to wait after each 1 mm before sampling, s."""
+    force_limit: float = 1.2
+    """In-plane force (N) at which the robot retracts by itself: above the first-contact
+    impact peak, below the force that breaks a stuck block free."""
+    standoff: float = 0.001
+    """Gap between fingertip and block face at the pre-contact pose, metres."""
+    max_heading: float = 0.35
+    """Largest heading |phi| accepted, radians."""
+    max_lateral_rate: float = 0.001
+    """Largest change of contact location per step, metres."""
+    retract_distance: float = 0.005
+    retract_time: float = 0.05
+    force_check_every: int = 1
+    """Physics steps between force-limit checks."""
+
+
+@dataclass(frozen=True)
+class PushObservation:
+    """What a policy sees before choosing a step: the state vector and where it stands.
+
+    ``state`` has shape (9,) (``records.STATE_FIELDS``); ``step`` counts samples so far;
+    ``travel`` is the finger's travel along the push axis so far, metres.
+    """
+
+    block: BlockId
+    step: int
+    state: np.ndarray
+    travel: float
+    displacement: float
+
+
+class PushPolicy(Protocol):
+    """Chooses where a push starts and each step's action ``(phi, w, v)``."""
+
+    def start(self, block: BlockId) -> float:
+        """The contact location ``w`` (metres across the face) of the pre-contact pose."""
+        ...
+
+    def act(self, obs: PushObservation) -> np.ndarray:
+        """The action ``(phi, w, v)`` for this step, shape (3,); ``v >= 0.5`` retracts."""
+        ...
+
+
+@dataclass
+class ConstantPush:
+    """A policy that pushes straight at a fixed contact location, never retracting."""
+
+    phi: float = 0.0
+    w: float = 0.0
+
+    def start(self, block: BlockId) -> float:
+        return self.w
+
+    def act(self, obs: PushObservation) -> np.ndarray:
+        return np.array([self.phi, self.w, 0.0])
+
+
+class PushFrame:
+    """The push frame: origin at the block's centre at the start, x along the push, z up."""
+
+    def __init__(self, origin: np.ndarray, yaw: float) -> None:
+        self.origin = origin.copy()
+        self.yaw = yaw
+        c, s = np.cos(yaw), np.sin(yaw)
+        self.axis = np.array([c, s, 0.0])
+        self.lateral = np.array([-s, c, 0.0])
+
+    def to_frame(self, point: np.ndarray) -> np.ndarray:
+        """World point (3,) -> push-frame coordinates (3,)."""
+        d = point - self.origin
+        return np.array([d @ self.axis, d @ self.lateral, d[2]])
+
+    def vec_to_frame(self, vec: np.ndarray) -> np.ndarray:
+        return np.array([vec @ self.axis, vec @ self.lateral, vec[2]])
+
+    def to_world(self, local: np.ndarray) -> np.ndarray:
+        return self.origin + local[0] * self.axis + local[1] * self.lateral + local[2] * np.array([0, 0, 1.0])
+
+
+def _wrap(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
+def observe(sim: TowerSim, block: BlockId, frame: PushFrame) -> np.ndarray:
+    """The state vector ``s_t`` (9,) of ``block`` in the push frame (records.STATE_FIELDS)."""
+    pose = sim.block_pose(block)
+    q_local = frame.to_frame(pose.position)
+    theta = _wrap(pose.yaw - frame.yaw)
+    f = frame.vec_to_frame(sim.finger_force())
+    j = frame.to_frame(sim.finger_position())
+    p = sim.tower_perturbation(exclude=block)
+    return np.array([q_local[0], q_local[1], q_local[2], theta, f[0], f[1], p, j[0], j[1]])
+
+
+def pre_contact(sim: TowerSim, block: BlockId, w: float, config: PushConfig) -> tuple[PushFrame, np.ndarray]:
+    """The push frame and the fingertip's pre-contact position (world, (3,)) for a push at
+    contact location ``w`` (metres across the face) on the block's negative end face."""
+    pose = sim.block_pose(block)
+    frame = PushFrame(pose.position, pose.yaw)
+    half = sim.spec.block(block).length / 2
+    local = np.array([-(half + sim.finger.radius + config.standoff), w, 0.0])
+    return frame, frame.to_world(local)
+
+
+def push(
+    sim: TowerSim,
+    block: BlockId,
+    policy: PushPolicy,
+    config: PushConfig | None = None,
+    *,
+    extract_displacement: float | None = None,
+    goal_displacement: float | None = None,
+) -> PushRecord:
+    """Push ``block`` along its long axis, one 1 mm sample at a time.
+
+    The probe moves through free space to the pre-contact pose (a kinematic transfer: it
+    is outside the tower's footprint or at a block's face the whole way), then advances:
+    each step it takes ``(phi, w, v)`` from ``policy``, moves 1 mm along heading ``phi``
+    (against the push axis) while sliding its contact location towards ``w``, and records
+    a sample. It ends when the policy retracts, the finger has travelled
+    ``config.max_travel``, the in-plane force passes ``config.force_limit`` (checked every
+    physics step), the block is out by ``extract_displacement`` or ``goal_displacement``.
+    The probe then backs off and returns to its park position.
+    """
+    config = config or PushConfig()
+    if not 0 <= block.layer < sim.spec.layers:
+        raise ValueError(f"no block {block} in a tower of {sim.spec.layers} layers")
+    wall0 = time.perf_counter()
+    with sim.robot_in_contact():
+        record = _push(
+            sim,
+            block,
+            policy,
+            config,
+            extract_displacement=extract_displacement,
+            goal_displacement=goal_displacement,
+        )
+    return replace(record, wall_time=time.perf_counter() - wall0)
+
+
+def _push(
+    sim: TowerSim,
+    block: BlockId,
+    policy: PushPolicy,
+    config: PushConfig,
+    *,
+    extract_displacement: float | None,
+    goal_displacement: float | None,
+) -> PushRecord:
+    lo, hi = _lateral_limits(sim, block)
+    frame, start = pre_contact(sim, block, float(np.clip(policy.start(block), lo, hi)), config)
+    sim.teleport_finger(start)
+    if any(dist < 0 for dist in _tip_distances(sim)):
+        sim.teleport_finger(np.asarray(sim.finger.park))
+        return PushRecord(block.layer, int(block.position), PushEnd.NO_ACCESS, (), 0.0, 0.0, 0.0)
+
+    target = frame.to_frame(start)
+    samples: list[Sample] = []
+    end = PushEnd.MAX_DISTANCE
+    peak = 0.0
+    state = observe(sim, block, frame)
+    for step in range(round(config.max_travel / config.step_length)):
+        obs = PushObservation(block, step, state, float(target[0] - frame.to_frame(start)[0]), float(state[0]))
+        action = np.asarray(policy.act(obs), dtype=float).reshape(ACTION_DIM)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"policy returned a non-finite action {action!r}")
+        if action[2] >= 0.5:
+            end = PushEnd.RETRACT
+            break
+        action = np.array(
+            [np.clip(action[0], -config.max_heading, config.max_heading), np.clip(action[1], lo, hi), 0.0]
+        )
+        new_target = _next_target(target, action, config)
+        tripped, step_peak = _advance(sim, frame, target, new_target, config)
+        peak = max(peak, step_peak)
+        target = new_target
+        next_state = observe(sim, block, frame)
+        samples.append(
+            Sample(
+                step=step,
+                state=state,
+                action=action,
+                next_state=next_state,
+                block_pose=sim.block_pose(block).planar(),
+                finger_position=sim.finger_position(),
+                wrist_force=sim.finger_force(),
+                time=sim.time,
+            )
+        )
+        state = next_state
+        if tripped:
+            end = PushEnd.FORCE_LIMIT
+        elif extract_displacement is not None and state[0] >= extract_displacement:
+            end = PushEnd.EXTRACTABLE
+        elif goal_displacement is not None and state[0] >= goal_displacement:
+            end = PushEnd.GOAL
+        else:
+            continue
+        break
+    _retract(sim, frame, target, config)
+    return PushRecord(
+        layer=block.layer,
+        position=int(block.position),
+        end=end,
+        samples=tuple(samples),
+        displacement=float(state[0]),
+        max_force=peak,
+        perturbation=sim.tower_perturbation(exclude=block),
+    )
+
+
+def _next_target(target: np.ndarray, action: np.ndarray, config: PushConfig) -> np.ndarray:
+    """The finger's next target (push frame): 1 mm along heading ``phi``, its contact
+    location sliding towards ``w`` by at most ``max_lateral_rate``."""
+    phi, w = float(action[0]), float(action[1])
+    new = target.copy()
+    new[0] += config.step_length * np.cos(phi)
+    lateral_goal = w + config.step_length * np.sin(phi)
+    new[1] += np.clip(lateral_goal - target[1], -config.max_lateral_rate, config.max_lateral_rate)
+    return new
+
+
+def _advance(
+    sim: TowerSim, frame: PushFrame, old: np.ndarray, new: np.ndarray, config: PushConfig
+) -> tuple[bool, float]:
+    """Drive the finger's target from ``old`` to ``new`` at ``config.speed``, then wait
+    ``config.settle_time``. Returns whether the force limit tripped and the peak in-plane force."""
+    dt = sim.physics.timestep
+    n_move = max(1, round(config.step_length / config.speed / dt))
+    n_total = n_move + round(config.settle_time / dt)
+    limit2 = config.force_limit**2
+    peak2 = 0.0
+    for k in range(1, n_total + 1):
+        a = min(1.0, k / n_move)
+        sim.set_finger_target(frame.to_world(old + a * (new - old)))
+        sim.step()
+        if k % config.force_check_every == 0:
+            fx, fy, _ = sim.finger_force()
+            f2 = fx * fx + fy * fy
+            peak2 = max(peak2, f2)
+            if f2 > limit2:
+                return True, float(np.sqrt(peak2))
+    return False, float(np.sqrt(peak2))
+
+
+def _lateral_limits(sim: TowerSim, block: BlockId) -> tuple[float, float]:
+    half = sim.spec.block(block).width / 2 - sim.finger.radius - 0.0005
+    return -half, half
+
+
+def _tip_distances(sim: TowerSim) -> list[float]:
+    tip = sim.model.geom("fingertip_geom").id
+    return [
+        float(sim.data.contact[i].dist)
+        for i in range(sim.data.ncon)
+        if tip in (sim.data.contact[i].geom1, sim.data.contact[i].geom2)
+    ]
+
+
+def _retract(sim: TowerSim, frame: PushFrame, target_local: np.ndarray, config: PushConfig) -> None:
+    """Back the finger off along the push axis, then return it to its park position."""
+    dt = sim.physics.timestep
+    n = max(1, round(config.retract_time / dt))
+    back = target_local.copy()
+    back[0] -= config.retract_distance
+    for k in range(1, n + 1):
+        a = k / n
+        sim.set_finger_target(frame.to_world(target_local + a * (back - target_local)))
+        sim.step()
+    sim.teleport_finger(np.asarray(sim.finger.park))

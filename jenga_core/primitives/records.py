@@ -1,0 +1,127 @@
+"""Typed records the primitives produce: one per push sample, push, and extraction.
+
+Vectors follow the paper's notation (Materials and Methods, "Notation"):
+
+- state ``s_t = (q, f, p, J)``, 9 numbers (:data:`STATE_FIELDS`): the pushed block's planar
+  configuration ``q = (x, y, z, theta_z)`` in the *push frame*, the force ``f = (f_x, f_y)``
+  the robot applies in the push frame, the tower perturbation ``p`` and the robot's planar
+  pose ``J = (J_x, J_y)`` (the fingertip centre in the push frame; the paper writes
+  ``(J_x, J_z)`` in its robot's frame).
+- action ``a_t = (phi, w, v)`` (:data:`ACTION_FIELDS`): push heading against the push axis
+  (radians), contact location across the face (metres, block frame), retract flag.
+
+The push frame is fixed at the start of a push: origin at the block's centre, x along the
+block's long axis in the direction of the push, z up. SI units throughout.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+STATE_FIELDS: tuple[str, ...] = ("q_x", "q_y", "q_z", "q_theta", "f_x", "f_y", "p", "J_x", "J_y")
+ACTION_FIELDS: tuple[str, ...] = ("phi", "w", "v")
+STATE_DIM = len(STATE_FIELDS)
+ACTION_DIM = len(ACTION_FIELDS)
+
+
+class PushEnd(enum.StrEnum):
+    """Why a push ended."""
+
+    RETRACT = "retract"
+    """The policy chose to retract."""
+    MAX_DISTANCE = "max_distance"
+    """The finger travelled the full push length (45 mm)."""
+    FORCE_LIMIT = "force_limit"
+    """The force at the finger passed the limit; the robot retracted by itself."""
+    EXTRACTABLE = "extractable"
+    """The block is out far enough to be grasped from the far side."""
+    GOAL = "goal"
+    """The block reached the displacement the caller asked for."""
+    NO_ACCESS = "no_access"
+    """The pre-contact pose was blocked (the tower has shifted into it)."""
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One 1 mm step of a push: ``(s_t, a_t, s_{t+1})`` plus ground truth.
+
+    ``state`` and ``next_state`` have shape (9,), ``action`` (3,). Ground truth, in the
+    world frame: the block's pose after the step ``block_pose = (x, y, z, theta_z)`` (4,),
+    the fingertip position (3,) and the wrist force (3,) after the step, and the simulated
+    time (seconds).
+    """
+
+    step: int
+    state: np.ndarray
+    action: np.ndarray
+    next_state: np.ndarray
+    block_pose: np.ndarray
+    finger_position: np.ndarray
+    wrist_force: np.ndarray
+    time: float
+
+
+@dataclass(frozen=True)
+class PushRecord:
+    """One push of one block: its samples and how it ended.
+
+    ``displacement`` is how far the block moved along the push axis (metres);
+    ``max_force`` the largest in-plane force magnitude seen during the push (newtons);
+    ``perturbation`` the tower perturbation at the end (metres).
+    """
+
+    layer: int
+    position: int
+    end: PushEnd
+    samples: tuple[Sample, ...]
+    displacement: float
+    max_force: float
+    perturbation: float
+    wall_time: float = 0.0
+    """Seconds it took to compute (for benchmarks)."""
+
+    def states(self) -> np.ndarray:
+        """All ``s_t``, shape (n_samples, 9)."""
+        return np.array([s.state for s in self.samples]).reshape(-1, STATE_DIM)
+
+    def actions(self) -> np.ndarray:
+        """All ``a_t``, shape (n_samples, 3)."""
+        return np.array([s.action for s in self.samples]).reshape(-1, ACTION_DIM)
+
+    def next_states(self) -> np.ndarray:
+        """All ``s_{t+1}``, shape (n_samples, 9)."""
+        return np.array([s.next_state for s in self.samples]).reshape(-1, STATE_DIM)
+
+
+class ExtractionEnd(enum.StrEnum):
+    """How an extract/place attempt ended."""
+
+    PLACED = "placed"
+    DROPPED = "dropped"
+    """The block slipped from the grasp or fell off the top."""
+    TOWER_DISTURBED = "tower_disturbed"
+    """Pulling the block out or placing it moved the rest of the tower too much."""
+    NOT_EXTRACTABLE = "not_extractable"
+    """The block was not out far enough, or no grasp was free."""
+
+
+@dataclass(frozen=True)
+class ExtractionRecord:
+    """One extract/place: where the block went and how the tower took it.
+
+    ``slot`` is (layer, position) of the top slot it was placed in; ``perturbation`` the tower
+    perturbation after the tower settled (metres).
+    """
+
+    layer: int
+    position: int
+    end: ExtractionEnd
+    slot: tuple[int, int] | None
+    perturbation: float
+    placement_error: float
+    """Distance (metres) from the block's settled centre to its slot's centre; NaN if not placed."""
+    wall_time: float = 0.0
+    """Seconds it took to compute (for benchmarks)."""

@@ -1,0 +1,47 @@
+"""Contact and solver settings for the tower simulation.
+
+Stacking 54 wooden blocks whose heights differ by tenths of a millimetre needs stiff contacts:
+a block is loose only when the layer above rests on its neighbours, and soft-contact
+penetration of the same order as the height spread hides that (REFERENCE.md, "Tower physics
+as measured here"). These settings are the ones measured to keep the tower standing and the
+loose fraction near the real tower's; change them only with ``jenga tower stats`` at hand.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo solver and contact parameters (SI units; times in seconds)."""
+
+    timestep: float = 0.002
+    solref_timeconst: float = 0.004
+    """Contact time constant; MuJoCo raises anything under 2 timesteps to 2 timesteps."""
+    solref_dampratio: float = 1.0
+    solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.0001, 0.5, 2.0)
+    """(dmin, dmax, width, midpoint, power): impedance rises from dmin to dmax over ``width``
+    metres of penetration. dmax near 1 is what keeps penetration far below the height spread."""
+    impratio: float = 10.0
+    noslip_iterations: int = 5
+    """Noslip post-processing of friction while the tower stands alone: without it, soft
+    friction lets a standing tower creep by up to 0.7 mm in 10 s."""
+    contact_noslip_iterations: int = 0
+    """Noslip iterations while the robot touches the tower (pushes, grasps). Noslip costs
+    about 40% of a step once the probe is in contact; its job, stopping a tower left alone
+    from creeping over seconds, is not what decides a push, and creep over a 1 to 2 s push
+    is hundredths of a millimetre. Set it equal to ``noslip_iterations`` for one setting."""
+    condim: int = 3
+    iterations: int = 100
+    tolerance: float = 1e-8
+    ls_iterations: int = 50
+    ccd_iterations: int = 35
+    ccd_tolerance: float = 1e-6
+    native_ccd: bool = True
+    ls_tolerance: float = 0.01
+    block_friction: float = 0.4
+    """Wood on wood, sliding."""
+    finger_friction: float = 0.42
+    """PLA finger on wood (the paper's 0.35 to 0.5, 0.42 used)."""
+    table_friction: float = 0.5

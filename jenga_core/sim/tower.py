@@ -1,0 +1,471 @@
+"""The simulated Jenga rig: a MuJoCo tower of free blocks and a force-sensing fingertip probe.
+
+Physics apart from task (dm_control style): this module builds the model from a
+:class:`~jenga_core.sim.blocks.TowerSpec` and exposes named accessors; what a push or a game
+does with it lives in ``jenga_core.primitives`` and ``jenga_core.game``.
+
+Frames and units: world frame, z up, table top at z = 0; metres, radians, newtons, seconds.
+Block poses are the pose of the block's centre; a block's local x axis is its long axis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from jenga_core.sim.blocks import BlockId, Position, TowerSpec
+from jenga_core.sim.physics import PhysicsConfig
+
+RADIUS_OF_GYRATION = 0.023
+"""Block radius of gyration (metres): turns rotations into distances (REFERENCE.md)."""
+
+_SETTLE_CLEARANCE = -1e-6
+"""Vertical gap between layers at construction, metres. Slightly negative: every layer starts
+in contact, so the tower settles under its weight instead of dropping as a column in free fall
+(a 2 µm gap per layer let the top reach 0.7 m/s and scatter the top layers)."""
+
+
+@dataclass(frozen=True)
+class FingerConfig:
+    """The fingertip probe: a sphere on three slide joints under position servos."""
+
+    radius: float = 0.004
+    mass: float = 0.05
+    kp: float = 2000.0
+    """Servo stiffness, N/m, in the plane."""
+    kp_vertical: float = 5000.0
+    damping_ratio: float = 1.0
+    park: tuple[float, float, float] = (0.0, -0.25, 0.05)
+    """Where the probe waits when not in use, world frame (metres): clear of the tower."""
+
+
+@dataclass(frozen=True)
+class BlockPose:
+    """A block's pose in the world frame: centre position (3,) in metres, quaternion (w, x, y, z)."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+
+    @property
+    def yaw(self) -> float:
+        """Rotation about world z of the block's long axis, radians."""
+        w, x, y, z = self.quaternion
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+    def planar(self) -> np.ndarray:
+        """``q = (x, y, z, theta_z)``, the paper's block configuration."""
+        return np.array([*self.position, self.yaw])
+
+
+def _layer_yaw(layer: int) -> float:
+    return 0.0 if layer % 2 == 0 else np.pi / 2
+
+
+def _quat_yaw(yaw: float) -> list[float]:
+    return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
+
+
+def build_model(spec: TowerSpec, physics: PhysicsConfig, finger: FingerConfig) -> mujoco.MjModel:
+    """Compile the MuJoCo model of the tower, the table, the probe and the gripper.
+
+    Blocks are 8-vertex convex meshes on free joints (box geoms never come to rest with
+    random heights: their contact points flicker). Bodies are named ``block_L05M`` etc.
+    """
+    m = mujoco.MjSpec()
+    m.modelname = f"jenga_tower_{spec.seed}"
+    _set_options(m, physics)
+    contact = {
+        "condim": physics.condim,
+        "solref": [physics.solref_timeconst, physics.solref_dampratio],
+        "solimp": list(physics.solimp),
+    }
+    m.worldbody.add_light(pos=[0.3, -0.3, 0.8], dir=[-0.3, 0.3, -0.8])
+    m.worldbody.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.5, 0.5, 0.01],
+        friction=[physics.table_friction, 0.005, 0.0001],
+        rgba=[0.35, 0.38, 0.42, 1.0],
+        **contact,
+    )
+    _add_blocks(m, spec, physics, contact)
+    _add_probe(m, physics, finger, contact)
+    _add_gripper(m, spec, finger)
+    _add_cameras(m)
+    return m.compile()
+
+
+def _set_options(m: mujoco.MjSpec, physics: PhysicsConfig) -> None:
+    opt = m.option
+    opt.timestep = physics.timestep
+    opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = physics.impratio
+    opt.noslip_iterations = physics.noslip_iterations
+    opt.iterations = physics.iterations
+    opt.tolerance = physics.tolerance
+    opt.ls_iterations = physics.ls_iterations
+    opt.ls_tolerance = physics.ls_tolerance
+    opt.ccd_iterations = physics.ccd_iterations
+    opt.ccd_tolerance = physics.ccd_tolerance
+    if not physics.native_ccd:
+        opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+
+
+def _box_vertices(length: float, width: float, height: float) -> list[float]:
+    hl, hw, hh = length / 2, width / 2, height / 2
+    return [c for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1) for c in (sx * hl, sy * hw, sz * hh)]
+
+
+def _add_blocks(m: mujoco.MjSpec, spec: TowerSpec, physics: PhysicsConfig, contact: dict[str, Any]) -> None:
+    """Stack the layers: each layer's blocks start on the highest block of the layer below."""
+    base = 0.0
+    gap = spec.config.side_gap
+    for layer in range(spec.layers):
+        ids = [BlockId(layer, p) for p in Position]
+        dims = [spec.block(b) for b in ids]
+        offsets = [
+            -(dims[0].width / 2 + gap + dims[1].width / 2),
+            0.0,
+            dims[1].width / 2 + gap + dims[2].width / 2,
+        ]
+        for block, dim, off in zip(ids, dims, offsets, strict=True):
+            x, y = (0.0, off) if layer % 2 == 0 else (off, 0.0)
+            z = base + dim.height / 2 + _SETTLE_CLEARANCE
+            m.add_mesh(name=f"mesh_{block}", uservert=_box_vertices(dim.length, dim.width, dim.height))
+            body = m.worldbody.add_body(name=f"block_{block}", pos=[x, y, z], quat=_quat_yaw(_layer_yaw(layer)))
+            body.add_freejoint(name=f"free_{block}")
+            shade = 0.05 * ((layer + int(block.position)) % 3)
+            body.add_geom(
+                name=f"geom_{block}",
+                type=mujoco.mjtGeom.mjGEOM_MESH,
+                meshname=f"mesh_{block}",
+                mass=dim.mass,
+                friction=[physics.block_friction, 0.005, 0.0001],
+                rgba=[0.80 - shade, 0.62 - shade, 0.40 - shade, 1.0],
+                **contact,
+            )
+        base += max(d.height for d in dims) + _SETTLE_CLEARANCE
+
+
+def _add_probe(m: mujoco.MjSpec, physics: PhysicsConfig, finger: FingerConfig, contact: dict[str, Any]) -> None:
+    """The fingertip: a sphere in a body under a wrist on x/y/z slide joints with position
+    servos, and a force/torque sensor at the wrist (site ``wrist_ft``)."""
+    wrist = m.worldbody.add_body(name="wrist", pos=[0.0, 0.0, 0.0], gravcomp=1.0)
+    wrist.add_geom(
+        name="wrist_geom",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[0.001, 0, 0],
+        mass=finger.mass / 2,
+        contype=0,
+        conaffinity=0,
+        rgba=[0.2, 0.2, 0.8, 0.0],
+    )
+    for axis, name in enumerate(("finger_x", "finger_y", "finger_z")):
+        vec = [0.0, 0.0, 0.0]
+        vec[axis] = 1.0
+        wrist.add_joint(
+            name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=vec, limited=mujoco.mjtLimited.mjLIMITED_FALSE
+        )
+    tip = wrist.add_body(name="fingertip", pos=[0.0, 0.0, 0.0], gravcomp=1.0)
+    tip.add_geom(
+        name="fingertip_geom",
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[finger.radius, 0, 0],
+        mass=finger.mass / 2,
+        friction=[physics.finger_friction, 0.005, 0.0001],
+        rgba=[0.15, 0.35, 0.85, 1.0],
+        **contact,
+    )
+    tip.add_site(name="wrist_ft", pos=[0.0, 0.0, 0.0], size=[0.002, 0, 0])
+    for kind, name in (
+        (mujoco.mjtSensor.mjSENS_FORCE, "wrist_force"),
+        (mujoco.mjtSensor.mjSENS_TORQUE, "wrist_torque"),
+    ):
+        m.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="wrist_ft")
+    for axis, name in enumerate(("finger_x", "finger_y", "finger_z")):
+        kp = finger.kp if axis < 2 else finger.kp_vertical
+        kv = 2.0 * finger.damping_ratio * np.sqrt(kp * finger.mass)
+        act = m.add_actuator(name=f"servo_{name[-1]}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=kp, kv=kv)
+
+
+def _add_gripper(m: mujoco.MjSpec, spec: TowerSpec, finger: FingerConfig) -> None:
+    """A kinematic (mocap) gripper and one inactive weld per block: a grasp turns one on."""
+    gripper = m.worldbody.add_body(name="gripper", mocap=True, pos=list(finger.park))
+    gripper.add_geom(
+        name="gripper_geom",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.004, 0.016, 0.004],
+        contype=0,
+        conaffinity=0,
+        rgba=[0.3, 0.3, 0.3, 0.6],
+        group=3,
+    )
+    for layer in range(spec.layers):
+        for pos in Position:
+            block = BlockId(layer, pos)
+            m.add_equality(
+                name=f"grasp_{block}",
+                type=mujoco.mjtEq.mjEQ_WELD,
+                objtype=mujoco.mjtObj.mjOBJ_BODY,
+                name1="gripper",
+                name2=f"block_{block}",
+                active=False,
+                solref=[0.01, 1.0],
+                data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0],
+            )
+
+
+def _add_cameras(m: mujoco.MjSpec) -> None:
+    """Named cameras looking at the tower, slightly from above: ``front`` and ``corner``."""
+    for cam_name, pos, yaw_deg in (("front", [0.0, -0.55, 0.16], 0.0), ("corner", [0.38, -0.38, 0.2], 45.0)):
+        yaw = np.deg2rad(yaw_deg)
+        # A camera looks along -z of its frame: pitch it up to the horizon, then turn it.
+        pitch = np.deg2rad(85.0)
+        qp = np.array([np.cos(pitch / 2), np.sin(pitch / 2), 0.0, 0.0])
+        qy = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, qy, qp)
+        m.worldbody.add_camera(name=cam_name, pos=pos, quat=q.tolist(), fovy=45.0)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A full copy of the simulation state (``mj_getState``) plus the reference tower."""
+
+    state: np.ndarray
+    ref_pos: np.ndarray
+    ref_quat: np.ndarray
+
+
+def _quat_angle(q_now: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Rotation angle (radians) between unit quaternions, row by row; shapes (n, 4) -> (n,)."""
+    dots = np.abs(np.sum(q_now * q_ref, axis=1))
+    return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
+
+
+class TowerSim:
+    """A simulated tower and probe, with named accessors.
+
+    The tower is settled on construction and that rest state is the *unperturbed tower* that
+    :meth:`tower_perturbation` measures against (:meth:`set_reference` moves it, e.g. after a
+    block is placed on top).
+
+    Not thread-safe: one thread steps one ``TowerSim``.
+    """
+
+    def __init__(
+        self,
+        spec: TowerSpec,
+        physics: PhysicsConfig | None = None,
+        finger: FingerConfig | None = None,
+        settle_time: float = 1.0,
+    ) -> None:
+        self.spec = spec
+        self.physics = physics or PhysicsConfig()
+        self.finger = finger or FingerConfig()
+        self.model = build_model(spec, self.physics, self.finger)
+        self.data = mujoco.MjData(self.model)
+        self.n_blocks = len(spec.blocks)
+        self._body0 = self.model.body(f"block_{BlockId(0, Position.LEFT)}").id
+        self._bodies = slice(self._body0, self._body0 + self.n_blocks)
+        self._finger_qpos = np.array([self.model.joint(n).qposadr[0] for n in ("finger_x", "finger_y", "finger_z")])
+        self._finger_dof = np.array([self.model.joint(n).dofadr[0] for n in ("finger_x", "finger_y", "finger_z")])
+        self._force_adr = self.model.sensor("wrist_force").adr[0]
+        self._torque_adr = self.model.sensor("wrist_torque").adr[0]
+        self._tip_geom = self.model.geom("fingertip_geom").id
+        self._block_geom0 = self.model.geom(f"geom_{BlockId(0, Position.LEFT)}").id
+        self._state_kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.teleport_finger(np.asarray(self.finger.park))
+        self.step_for(settle_time)
+        self.ref_pos = self.data.xpos[self._bodies].copy()
+        self.ref_quat = self.data.xquat[self._bodies].copy()
+
+    # -- time ---------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time, seconds."""
+        return float(self.data.time)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps (``n * physics.timestep`` seconds)."""
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    def step_for(self, duration: float) -> None:
+        """Advance by ``duration`` seconds, rounded to whole steps."""
+        n = round(duration / self.physics.timestep)
+        if n > 0:
+            self.step(n)
+
+    @contextmanager
+    def robot_in_contact(self) -> Iterator[None]:
+        """Within this block the robot is touching the tower: the solver uses
+        ``physics.contact_noslip_iterations`` instead of ``physics.noslip_iterations``."""
+        self.model.opt.noslip_iterations = self.physics.contact_noslip_iterations
+        try:
+            yield
+        finally:
+            self.model.opt.noslip_iterations = self.physics.noslip_iterations
+
+    def snapshot(self) -> Snapshot:
+        size = mujoco.mj_stateSize(self.model, self._state_kind)
+        state = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, state, self._state_kind)
+        return Snapshot(state, self.ref_pos.copy(), self.ref_quat.copy())
+
+    def restore(self, snap: Snapshot) -> None:
+        mujoco.mj_setState(self.model, self.data, snap.state, self._state_kind)
+        self.ref_pos = snap.ref_pos.copy()
+        self.ref_quat = snap.ref_quat.copy()
+        mujoco.mj_forward(self.model, self.data)
+
+    # -- blocks -------------------------------------------------------------------------
+    def block_body(self, block: BlockId) -> int:
+        return self._body0 + block.index
+
+    def block_pose(self, block: BlockId) -> BlockPose:
+        """Pose of ``block``'s centre in the world frame."""
+        b = self.block_body(block)
+        return BlockPose(self.data.xpos[b].copy(), self.data.xquat[b].copy())
+
+    def block_positions(self) -> np.ndarray:
+        """All block centres, shape (n_blocks, 3), metres, world frame, layer-major."""
+        return self.data.xpos[self._bodies].copy()
+
+    def block_quaternions(self) -> np.ndarray:
+        """All block orientations, shape (n_blocks, 4), (w, x, y, z)."""
+        return self.data.xquat[self._bodies].copy()
+
+    def block_displacements(self) -> np.ndarray:
+        """Each block's displacement from the unperturbed tower, shape (n_blocks,), metres.
+
+        Translation of the centre plus rotation angle times the radius of gyration
+        (0.023 m), combined as the Euclidean norm ``sqrt(|dx|^2 + (r_g * dtheta)^2)``.
+        """
+        dpos = np.linalg.norm(self.data.xpos[self._bodies] - self.ref_pos, axis=1)
+        dang = _quat_angle(self.data.xquat[self._bodies], self.ref_quat)
+        return np.sqrt(dpos**2 + (RADIUS_OF_GYRATION * dang) ** 2)
+
+    def tower_perturbation(self, exclude: BlockId | None = None) -> float:
+        """Perturbation ``p_t`` of the tower, metres.
+
+        The mean, over every block except ``exclude`` (the block being pushed), of the
+        block's displacement from the unperturbed tower as defined in
+        :meth:`block_displacements` (translation and radius-of-gyration-scaled rotation).
+        """
+        d = self.block_displacements()
+        if exclude is not None:
+            d = np.delete(d, exclude.index)
+        return float(d.mean())
+
+    def _top_up_axis(self, mats: np.ndarray) -> np.ndarray:
+        top = self.spec.layers - 1
+        up = mats[3 * top : 3 * top + 3, :, 2].mean(axis=0)
+        return up / np.linalg.norm(up)
+
+    def tower_tilt(self) -> float:
+        """Tilt of the tower against the unperturbed tower, radians.
+
+        The angle between the mean up-axis (local z) of the original top layer's blocks now
+        and in the unperturbed tower; the top layers are never played, so they stay there.
+        """
+        now = self.data.xmat[self._bodies].reshape(-1, 3, 3)
+        ref = np.empty((self.n_blocks, 9))
+        for i in range(self.n_blocks):
+            mujoco.mju_quat2Mat(ref[i], self.ref_quat[i])
+        c = np.dot(self._top_up_axis(now), self._top_up_axis(ref.reshape(-1, 3, 3)))
+        return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+    def set_reference(self) -> None:
+        """Make the present pose of every block the unperturbed tower."""
+        self.ref_pos = self.data.xpos[self._bodies].copy()
+        self.ref_quat = self.data.xquat[self._bodies].copy()
+
+    def set_block_reference(self, block: BlockId) -> None:
+        """Make ``block``'s present pose its reference (after it was moved on purpose)."""
+        b = self.block_body(block)
+        self.ref_pos[block.index] = self.data.xpos[b]
+        self.ref_quat[block.index] = self.data.xquat[b]
+
+    # -- probe --------------------------------------------------------------------------
+    def finger_position(self) -> np.ndarray:
+        """Fingertip centre, world frame, metres, shape (3,): the robot's pose."""
+        return self.data.qpos[self._finger_qpos].copy()
+
+    def finger_target(self) -> np.ndarray:
+        """Where the fingertip servos are driving, world frame, metres, shape (3,)."""
+        return self.data.ctrl[:3].copy()
+
+    def set_finger_target(self, target: np.ndarray) -> None:
+        """Drive the fingertip servos towards ``target`` (3,), world frame, metres."""
+        self.data.ctrl[:3] = target
+
+    def teleport_finger(self, position: np.ndarray) -> None:
+        """Put the probe at ``position`` at rest, servos holding it there.
+
+        Only for moves through free space (the robot's collision-free transfer motions);
+        contact is always made by stepping the servos.
+        """
+        self.data.qpos[self._finger_qpos] = position
+        self.data.qvel[self._finger_dof] = 0.0
+        self.data.ctrl[:3] = position
+        mujoco.mj_forward(self.model, self.data)
+
+    def finger_force(self) -> np.ndarray:
+        """Force the probe applies to what it touches, newtons, world frame, shape (3,).
+
+        Read from the wrist force/torque sensor (the interaction force between the wrist
+        and the fingertip body), so it includes the fingertip's own inertia, as a real
+        wrist sensor does; the vertical component also carries the fingertip's weight.
+        """
+        return self.data.sensordata[self._force_adr : self._force_adr + 3].copy()
+
+    def finger_torque(self) -> np.ndarray:
+        """Wrist torque about the fingertip centre, N m, world frame, shape (3,)."""
+        return self.data.sensordata[self._torque_adr : self._torque_adr + 3].copy()
+
+    def finger_contacts(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """Contacts of the fingertip: (block index or -1, contact frame (3, 3), force (3,)).
+
+        The force is in the contact frame, normal first (``mj_contactForce``); ground truth
+        for tests, not something the robot senses.
+        """
+        out: list[tuple[int, np.ndarray, np.ndarray]] = []
+        f6 = np.zeros(6)
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            if self._tip_geom not in (c.geom1, c.geom2):
+                continue
+            other = c.geom2 if c.geom1 == self._tip_geom else c.geom1
+            idx = other - self._block_geom0
+            block = idx if 0 <= idx < self.n_blocks else -1
+            mujoco.mj_contactForce(self.model, self.data, i, f6)
+            out.append((block, c.frame.reshape(3, 3).copy(), f6[:3].copy()))
+        return out
+
+    def block_loads(self) -> np.ndarray:
+        """Normal force (N) each block carries from the layer above, shape (n_blocks,).
+
+        Ground truth from the contact solver, for analysis: the physics never reads it.
+        """
+        load = np.zeros(self.n_blocks)
+        f6 = np.zeros(6)
+        g0 = self._block_geom0
+        for i in range(self.data.ncon):
+            c = self.data.contact[i]
+            b1, b2 = c.geom1 - g0, c.geom2 - g0
+            if not (0 <= b1 < self.n_blocks and 0 <= b2 < self.n_blocks):
+                continue
+            l1, l2 = b1 // 3, b2 // 3
+            if l1 == l2:
+                continue
+            mujoco.mj_contactForce(self.model, self.data, i, f6)
+            load[b1 if l1 < l2 else b2] += f6[0]
+        return load

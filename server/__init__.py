@@ -1,0 +1,1 @@
+"""The lab's edge: settings, the command line and (later) the web server, over jenga_core."""

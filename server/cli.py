@@ -1,0 +1,298 @@
+"""The ``jenga`` command line.
+
+Every command that prints figures takes ``--json`` and then prints exactly one JSON object on
+stdout; progress bars and messages go to stderr. Settings come from ``JENGA_`` environment
+variables (:mod:`server.settings`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from server.settings import get_settings
+
+
+def _prepare_gl() -> None:
+    """MuJoCo reads MUJOCO_GL when first imported: set it from the settings before that."""
+    os.environ.setdefault("MUJOCO_GL", get_settings().mujoco_gl)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def _jsonable(obj: Any) -> Any:
+    """Turn dataclass dicts into JSON-safe values (NaN and infinities become null)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def _emit_json(doc: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(_jsonable(doc), allow_nan=False) + "\n")
+
+
+def _progress(total: int, desc: str, unit: str) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True, leave=False)
+
+
+def _map_parallel(
+    fn: Callable[[int], Any], items: Sequence[int], workers: int, on_done: Callable[[Any], None]
+) -> list[Any]:
+    """Run ``fn`` over ``items`` on ``workers`` threads (MuJoCo steps release the GIL), in order."""
+    if workers <= 1:
+        out = []
+        for item in items:
+            result = fn(item)
+            on_done(result)
+            out.append(result)
+        return out
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(fn, item) for item in items]
+        results = []
+        for fut in futures:
+            result = fut.result()
+            on_done(result)
+            results.append(result)
+        return results
+
+
+# -- explore -----------------------------------------------------------------------------
+def cmd_explore(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    from jenga_core.game.exploration import ExplorationConfig, explore_tower, tower_seeds
+    from jenga_core.game.records import TowerRun, save_runs, summarize
+
+    settings = get_settings()
+    config = ExplorationConfig(max_pushes=args.max_pushes)
+    seeds = tower_seeds(args.seed, args.towers)
+    bar = _progress(args.towers * len(config_playable(config)), "exploring", "push")
+
+    def one(tower_seed: int) -> TowerRun:
+        return explore_tower(tower_seed, config, on_push=lambda _r: bar.update(1))
+
+    def done(run: TowerRun) -> None:
+        skipped = len(config_playable(config)) - len(run.pushes)
+        bar.update(skipped)
+
+    runs = _map_parallel(one, seeds, args.workers, done)
+    bar.close()
+    summary = summarize(runs)
+    out = args.out or settings.runs_dir / f"explore_seed{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}.json.gz"
+    meta = {
+        "command": "explore",
+        "seed": args.seed,
+        "towers": args.towers,
+        "tower_seeds": seeds,
+        "config": asdict(config),
+    }
+    save_runs(Path(out), runs, meta)
+    doc = {"run_file": str(out), "seed": args.seed, "tower_seeds": seeds, **asdict(summary)}
+    if args.json:
+        _emit_json(doc)
+    else:
+        print(f"explored {summary.towers} tower(s) from seed {args.seed}; run file {out}")
+        print(f"  pushes {summary.pushes}, samples {summary.samples}")
+        print(f"  extractions {summary.extractions_placed} placed of {summary.extractions_tried} tried")
+        print(f"  push ends {summary.push_ends}")
+        print(f"  terminations {summary.terminations}")
+        print(f"  movable fraction {summary.movable_fraction:.3f} (pushes moving their block 15 mm)")
+        print(f"  {summary.samples_per_second:.1f} samples/s over {summary.wall_time:.1f} s")
+    return 0
+
+
+def config_playable(config: Any) -> list[Any]:
+    from jenga_core.sim.blocks import TowerSpec
+
+    return TowerSpec.sample(0, config.tower).playable_blocks()
+
+
+# -- tower stats -------------------------------------------------------------------------
+def cmd_tower_stats(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    import numpy as np
+
+    from jenga_core.game.movability import ProbeConfig, TowerStats, probe_tower
+
+    config = ProbeConfig(drift_time=args.drift_time)
+    seeds = list(range(args.seed, args.seed + args.towers))
+    bar = _progress(args.towers, "probing towers", "tower")
+    stats: list[TowerStats] = _map_parallel(
+        lambda s: probe_tower(s, config), seeds, args.workers, lambda _s: bar.update(1)
+    )
+    bar.close()
+    fractions = np.array([s.movable_fraction for s in stats])
+    drifts = np.array([s.drift for s in stats])
+    by_layer = np.zeros(config.tower.layers - config.tower.untouchable_top_layers)
+    for s in stats:
+        for b in s.blocks:
+            by_layer[b.layer] += b.movable
+    by_layer /= 3 * len(stats)
+    overall = {
+        "towers": len(stats),
+        "movable_fraction": float(fractions.mean()),
+        "movable_fraction_sd": float(fractions.std(ddof=1)) if len(stats) > 1 else 0.0,
+        "movable_blocks_per_tower": float(fractions.mean() * len(stats[0].blocks)),
+        "target": {"movable_fraction": 0.47, "tolerance": 0.05, "max_drift_mm": 0.2},
+        "unloaded_fraction": float(np.mean([s.unloaded_fraction for s in stats])),
+        "drift_max_mm": float(np.nanmax(drifts) * 1e3) if np.isfinite(drifts).any() else None,
+        "drift_time_s": config.drift_time,
+        "movable_fraction_by_layer": by_layer.tolist(),
+        "samples": int(sum(s.samples for s in stats)),
+        "wall_time_s": float(sum(s.wall_time for s in stats)),
+    }
+    per_tower = [
+        {
+            "seed": s.seed,
+            "movable_fraction": s.movable_fraction,
+            "movable_blocks": int(sum(b.movable for b in s.blocks)),
+            "unloaded_fraction": s.unloaded_fraction,
+            "drift_mm": s.drift * 1e3,
+        }
+        for s in stats
+    ]
+    if args.json:
+        doc: dict[str, Any] = {"overall": overall, "towers": per_tower}
+        if args.blocks:
+            doc["blocks"] = {str(s.seed): [asdict(b) for b in s.blocks] for s in stats}
+        _emit_json(doc)
+        return 0
+    print(f"{'seed':>6} {'movable':>8} {'blocks':>7} {'unloaded':>9} {'drift mm':>9}")
+    for row in per_tower:
+        print(
+            f"{row['seed']:>6} {row['movable_fraction']:>8.3f} {row['movable_blocks']:>7d}"
+            f" {row['unloaded_fraction']:>9.3f} {row['drift_mm']:>9.4f}"
+        )
+    print(
+        f"overall: movable {overall['movable_fraction']:.3f} +/- {overall['movable_fraction_sd']:.3f} "
+        f"(target 0.47 +/- 0.05) over {len(stats)} towers; "
+        f"max drift {overall['drift_max_mm']} mm over {config.drift_time:g} s (limit 0.2 mm)"
+    )
+    print("movable by layer (bottom first): " + " ".join(f"{v:.2f}" for v in by_layer))
+    return 0
+
+
+# -- render ------------------------------------------------------------------------------
+def cmd_render(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    import cv2
+
+    from jenga_core.sim.blocks import TowerSpec
+    from jenga_core.sim.render import CAMERAS, render
+    from jenga_core.sim.tower import TowerSim
+
+    if args.camera not in CAMERAS:
+        print(f"jenga render: unknown camera {args.camera!r}; choose one of {', '.join(CAMERAS)}", file=sys.stderr)
+        return 2
+    sim = TowerSim(TowerSpec.sample(args.seed), settle_time=args.settle)
+    image = render(sim, args.camera, args.width, args.height)
+    out = Path(args.out or get_settings().renders_dir / f"tower_seed{args.seed}_{args.camera}.png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), image[:, :, ::-1]):
+        print(f"jenga render: could not write {out}", file=sys.stderr)
+        return 1
+    doc = {"png": str(out), "seed": args.seed, "camera": args.camera, "width": args.width, "height": args.height}
+    if args.json:
+        _emit_json(doc)
+    else:
+        print(f"wrote {out} ({args.width}x{args.height}, camera {args.camera}, tower seed {args.seed})")
+    return 0
+
+
+# -- bench -------------------------------------------------------------------------------
+def cmd_bench_sim(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    from jenga_core.bench.sim import bench_sim
+
+    bar = _progress(args.towers, "bench sim", "tower")
+    result = bench_sim(args.towers, args.seed, on_tower=lambda: bar.update(1))
+    bar.close()
+    doc = asdict(result)
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(f"jenga bench sim: {args.towers} tower(s), seed {args.seed}, one core")
+    print(f"  exploration loop     {result.samples_per_second:8.1f} samples/s  (target >= 30; paper 3.3)")
+    print(f"  pushing only         {result.push_samples_per_second:8.1f} samples/s")
+    print(f"  real-time factor     {result.real_time_factor:8.2f} x  (simulated s per wall s)")
+    print(f"  physics steps        {result.steps_per_second:8.0f} steps/s at dt {result.timestep * 1e3:g} ms")
+    print(
+        f"  time split           push {result.push_share:.0%}, extract/place {result.extract_share:.0%},"
+        f" other {result.other_share:.0%}"
+    )
+    print(f"  samples {result.samples}, pushes {result.pushes}, wall {result.wall_time:.1f} s")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jenga", description="Jenga Lab: see, feel, act.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("explore", help="run the base exploration policy on random towers")
+    p.add_argument("--towers", type=_positive_int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=_positive_int, default=1, help="towers simulated side by side")
+    p.add_argument("--max-pushes", type=_positive_int, default=None, help="stop each tower after this many pushes")
+    p.add_argument("--out", type=Path, default=None, help="run file (.json.gz); default under JENGA_DATA_DIR/runs")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_explore)
+
+    tower = sub.add_parser("tower", help="tower statistics").add_subparsers(dest="tower_command", required=True)
+    p = tower.add_parser("stats", help="movable fraction and standing drift of random towers")
+    p.add_argument("--towers", type=_positive_int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=_positive_int, default=1)
+    p.add_argument("--drift-time", type=float, default=10.0, help="simulated seconds left alone (0 skips)")
+    p.add_argument("--blocks", action="store_true", help="with --json: every block's probe too")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_tower_stats)
+
+    p = sub.add_parser("render", help="write a PNG of a tower")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--camera", default="corner")
+    p.add_argument("--width", type=_positive_int, default=640)
+    p.add_argument("--height", type=_positive_int, default=480)
+    p.add_argument("--settle", type=float, default=1.0, help="simulated seconds to settle first")
+    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_render)
+
+    bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench_command", required=True)
+    p = bench.add_parser("sim", help="push samples per second of the exploration loop, one core")
+    p.add_argument("--towers", type=_positive_int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_sim)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "drift_time", 0.0) < 0:
+        parser.error("--drift-time must be zero or more")
+    result: int = args.func(args)
+    return result
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,37 @@
+"""Settings of the lab, read once at the edge from ``JENGA_`` environment variables.
+
+The command line and the server read the same settings; the library (``jenga_core``) never
+reads the environment, it is handed what it needs.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """``JENGA_DATA_DIR``: where runs write (default ``data/``); ``JENGA_MUJOCO_GL``: MuJoCo's
+    offscreen rendering back end (``egl`` or ``osmesa``)."""
+
+    model_config = SettingsConfigDict(env_prefix="JENGA_", extra="ignore")
+
+    data_dir: Path = Field(default=Path("data"))
+    mujoco_gl: str = Field(default="egl", pattern="^(egl|osmesa|glfw)$")
+
+    @property
+    def runs_dir(self) -> Path:
+        return self.data_dir / "runs"
+
+    @property
+    def renders_dir(self) -> Path:
+        return self.data_dir / "renders"
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The settings, read from the environment on first use."""
+    return Settings()

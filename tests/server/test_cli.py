@@ -1,0 +1,95 @@
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from jenga_core.game.records import load_runs
+
+
+def run_jenga(args: list[str], data_dir: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "JENGA_DATA_DIR": str(data_dir), "MUJOCO_GL": "egl"}
+    return subprocess.run(
+        [sys.executable, "-m", "server.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=False,
+    )
+
+
+def one_json_object(stdout: str) -> dict[str, object]:
+    lines = [line for line in stdout.splitlines() if line.strip()]
+    assert len(lines) == 1, f"expected one JSON line, got {stdout!r}"
+    doc = json.loads(lines[0])
+    assert isinstance(doc, dict)
+    return doc
+
+
+def test_explore_writes_a_run_file_and_prints_one_json_object(tmp_path: Path) -> None:
+    proc = run_jenga(["explore", "--towers", "1", "--seed", "3", "--max-pushes", "3", "--json"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    assert doc["pushes"] == 3
+    assert doc["terminations"] == {"push_budget": 1}
+    run_file = Path(str(doc["run_file"]))
+    assert run_file.is_relative_to(tmp_path / "runs")
+    runs, meta = load_runs(run_file)
+    assert meta["seed"] == 3
+    assert sum(len(p.samples) for p in runs[0].pushes) == doc["samples"]
+
+
+def test_explore_prints_a_readable_summary(tmp_path: Path) -> None:
+    proc = run_jenga(["explore", "--max-pushes", "1"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "pushes 1" in proc.stdout
+    assert "movable fraction" in proc.stdout
+
+
+def test_render_writes_a_png_of_the_tower(tmp_path: Path) -> None:
+    out = tmp_path / "tower.png"
+    proc = run_jenga(["render", "--seed", "2", "--settle", "0.1", "--out", str(out), "--json"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    assert doc["png"] == str(out)
+    image = cv2.imread(str(out))
+    assert image is not None
+    assert image.shape == (480, 640, 3)
+    # The tower (wood colour: red above blue) fills part of the picture, not all of it.
+    wood = (image[:, :, 2].astype(int) - image[:, :, 0].astype(int)) > 40
+    assert 0.02 < float(np.mean(wood)) < 0.5
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["explore", "--towers", "0"], "must be a positive integer"),
+        (["render", "--camera", "ceiling"], "unknown camera"),
+        (["tower", "stats", "--drift-time", "-1"], "--drift-time must be zero or more"),
+    ],
+)
+def test_bad_input_is_refused_with_a_clear_message(tmp_path: Path, args: list[str], message: str) -> None:
+    proc = run_jenga(args, tmp_path)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+
+
+def test_tower_stats_json_reports_per_tower_and_overall(tmp_path: Path) -> None:
+    proc = run_jenga(["tower", "stats", "--towers", "1", "--seed", "4", "--drift-time", "0.5", "--json"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    overall = doc["overall"]
+    assert isinstance(overall, dict)
+    towers = doc["towers"]
+    assert isinstance(towers, list) and len(towers) == 1
+    assert towers[0]["seed"] == 4
+    assert overall["movable_fraction"] == towers[0]["movable_fraction"]
+    assert 0.2 < float(overall["movable_fraction"]) < 0.7
+    assert float(overall["drift_max_mm"]) < 0.2
