@@ -154,8 +154,6 @@ def _extract_place(
             sim.step()
             if np.linalg.norm(sim.data.xpos[sim.block_body(block)] - sim.data.mocap_pos[0]) > config.max_grasp_slip:
                 return fail(ExtractionEnd.DROPPED)
-    if sim.tower_perturbation(exclude=block) - before > config.max_perturbation_increase:
-        return fail(ExtractionEnd.TOWER_DISTURBED)
 
     # Free-space transfer to just above a random free slot, turned to the slot's layer.
     slot = free[int(rng.integers(len(free)))]

@@ -39,6 +39,12 @@ class PhysicsConfig:
     ccd_iterations: int = 35
     ccd_tolerance: float = 1e-6
     native_ccd: bool = True
+    multi_ccd: bool = True
+    max_penetration: float = 0.003
+    """A contact deeper than this (metres) is a narrow-phase failure, not physics: once in
+    some hundreds of simulated seconds, convex mesh-mesh collision between two resting blocks
+    returns a 25 mm deep contact with a sideways normal, which shoots a block out of the
+    tower. Steps that meet one are repaired (see ``TowerSim.step``)."""
     ls_tolerance: float = 0.01
     block_friction: float = 0.4
     """Wood on wood, sliding."""

@@ -115,6 +115,8 @@ def _set_options(m: mujoco.MjSpec, physics: PhysicsConfig) -> None:
     opt.ccd_tolerance = physics.ccd_tolerance
     if not physics.native_ccd:
         opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
+    if not physics.multi_ccd:
+        opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_MULTICCD
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
 
@@ -283,6 +285,8 @@ class TowerSim:
         self._tip_geom = self.model.geom("fingertip_geom").id
         self._block_geom0 = self.model.geom(f"geom_{BlockId(0, Position.LEFT)}").id
         self._state_kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.collision_repairs = 0
+        """How many steps met a bogus deep contact and were repaired (see :meth:`step`)."""
         self.teleport_finger(np.asarray(self.finger.park))
         self.step_for(settle_time)
         self.ref_pos = self.data.xpos[self._bodies].copy()
@@ -295,8 +299,40 @@ class TowerSim:
         return float(self.data.time)
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps (``n * physics.timestep`` seconds)."""
-        mujoco.mj_step(self.model, self.data, nstep=n)
+        """Advance ``n`` physics steps (``n * physics.timestep`` seconds).
+
+        Each step runs as ``mj_step1`` (positions, collision, constraints) and ``mj_step2``
+        (forces, integration), the same computation as ``mj_step``. Between the two, a
+        contact deeper than ``physics.max_penetration`` is taken for a narrow-phase failure:
+        the blocks it joins are moved by a micrometre (far below any tolerance of the tower)
+        and collision is run again, so that a bogus contact never reaches the solver.
+        :attr:`collision_repairs` counts these repairs.
+        """
+        model, data = self.model, self.data
+        limit = -self.physics.max_penetration
+        for _ in range(n):
+            mujoco.mj_step1(model, data)
+            if data.ncon and data.contact.dist[: data.ncon].min() < limit:
+                self._repair_collision(limit)
+            mujoco.mj_step2(model, data)
+
+    def _repair_collision(self, limit: float) -> None:
+        """Lift one block of each bogus contact by a micrometre (then ten) and collide again."""
+        for nudge in (1e-6, 1e-5, 1e-5):
+            n = self.data.ncon
+            deep = np.flatnonzero(self.data.contact.dist[:n] < limit)
+            if deep.size == 0:
+                return
+            self.collision_repairs += 1
+            for i in deep:
+                body = max(
+                    self.model.geom_bodyid[self.data.contact.geom1[i]],
+                    self.model.geom_bodyid[self.data.contact.geom2[i]],
+                )
+                if self._body0 <= body < self._body0 + self.n_blocks:
+                    adr = self.model.jnt_qposadr[self.model.body_jntadr[body]]
+                    self.data.qpos[adr + 2] += nudge
+            mujoco.mj_step1(self.model, self.data)
 
     def step_for(self, duration: float) -> None:
         """Advance by ``duration`` seconds, rounded to whole steps."""

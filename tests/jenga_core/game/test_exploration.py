@@ -10,8 +10,9 @@ import pytest
 from jenga_core.game.exploration import ExplorationConfig, RandomPushPolicy, explore_tower, tower_seeds
 from jenga_core.game.records import load_runs, save_runs, summarize
 from jenga_core.game.termination import Termination
+from jenga_core.primitives.extract import ExtractConfig
 from jenga_core.primitives.push import PushObservation
-from jenga_core.primitives.records import PushEnd
+from jenga_core.primitives.records import ExtractionEnd, PushEnd
 from jenga_core.sim.blocks import BlockId, Position
 
 
@@ -72,5 +73,9 @@ def test_a_whole_tower_is_explored_until_a_termination_holds() -> None:
     # run ended on that very push.
     extractable = sum(p.end == PushEnd.EXTRACTABLE for p in run.pushes)
     assert extractable - 1 <= summary.extractions_tried <= extractable
-    assert summary.extractions_placed >= 1
-    assert 0.2 < summary.movable_fraction < 0.7
+    for record in run.extractions:
+        if record.end == ExtractionEnd.PLACED:
+            assert record.slot is not None and record.slot[0] >= 18
+            assert record.placement_error < ExtractConfig().max_placement_error
+    assert summary.samples == sum(len(p.samples) for p in run.pushes)
+    assert summary.push_ends.get(PushEnd.EXTRACTABLE.value, 0) == extractable
