@@ -13,7 +13,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 
-import mujoco
 import numpy as np
 
 from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord
@@ -32,13 +31,14 @@ class ExtractConfig:
     that far, so the trigger is 3/4 of the push's 45 mm travel (33.75 mm, rounded up)."""
     min_protrusion: float = 0.030
     """Extract/place refuses a block whose far end sticks out of the tower's footprint by less."""
-    pull_speed: float = 0.15
+    pull_speed: float = 0.5
     clearance: float = 0.006
     """How far beyond the tower footprint the block's near end is pulled before transfer."""
-    lower_height: float = 0.002
+    lower_height: float = 0.001
     """The block is brought this far above its slot, then lowered onto it."""
-    lower_speed: float = 0.02
-    settle_time: float = 0.25
+    lower_speed: float = 0.04
+    settle_time: float = 0.06
+    """Time the tower is given after the gripper opens, before the result is judged."""
     max_grasp_slip: float = 0.005
     """The block is dropped if it lags the gripper by more than this (metres)."""
     max_placement_error: float = 0.008
@@ -138,7 +138,8 @@ def _extract_place(
     def fail(end: ExtractionEnd) -> ExtractionRecord:
         sim.data.eq_active[eq] = 0
         sim.data.mocap_pos[0] = sim.finger.park
-        sim.step_for(config.settle_time)
+        with sim.robot_in_contact():
+            sim.step_for(config.settle_time)
         return ExtractionRecord(
             block.layer, int(block.position), end, None, sim.tower_perturbation(exclude=block), float("nan")
         )
@@ -161,7 +162,7 @@ def _extract_place(
     yaw = 0.0 if slot[0] % 2 == 0 else np.pi / 2
     above = target + np.array([0.0, 0.0, config.lower_height])
     quat = _yaw_quat(yaw)
-    _teleport_block(sim, block, above, quat)
+    sim.teleport_block(block, above, quat)
     sim.data.mocap_pos[0] = above
     sim.data.mocap_quat[0] = quat
     n_lower = max(1, round(config.lower_height / config.lower_speed / dt))
@@ -169,9 +170,9 @@ def _extract_place(
         for k in range(1, n_lower + 1):
             sim.data.mocap_pos[0] = above - np.array([0.0, 0.0, config.lower_height * k / n_lower])
             sim.step()
-    sim.data.eq_active[eq] = 0
-    sim.data.mocap_pos[0] = sim.finger.park
-    sim.step_for(config.settle_time)
+        sim.data.eq_active[eq] = 0
+        sim.data.mocap_pos[0] = sim.finger.park
+        sim.step_for(config.settle_time)
 
     settled = sim.data.xpos[sim.block_body(block)]
     error = float(np.linalg.norm(settled - target))
@@ -197,13 +198,3 @@ def protrusion(sim: TowerSim, block: BlockId) -> float:
 def _footprint_half(sim: TowerSim) -> float:
     """Half the tower's footprint side (metres): half a block length, the widest."""
     return max(b.length for b in sim.spec.blocks) / 2
-
-
-def _teleport_block(sim: TowerSim, block: BlockId, position: np.ndarray, quat: np.ndarray) -> None:
-    """Put a grasped block at a pose in free space, at rest."""
-    joint = sim.model.joint(f"free_{block}")
-    adr, dof = joint.qposadr[0], joint.dofadr[0]
-    sim.data.qpos[adr : adr + 3] = position
-    sim.data.qpos[adr + 3 : adr + 7] = quat
-    sim.data.qvel[dof : dof + 6] = 0.0
-    mujoco.mj_forward(sim.model, sim.data)

@@ -26,8 +26,10 @@ class PushConfig:
     """Finger travel per sample: 1 mm."""
     max_travel: float = 0.045
     """Finger travel at most per push: 45 mm."""
-    speed: float = 0.05
-    """Finger speed while advancing, m/s."""
+    speed: float = 0.08
+    """Finger speed while advancing, m/s (12 simulated ms a 1 mm sample). The first-contact impact
+    on a loose block grows with it: peaks of 0.3 N at 50 mm/s, 0.45 N at 80, 0.57 N at 100,
+    against 0.09 N of sliding friction and the 1.2 N force limit."""
     settle_time: float = 0.0
     """Extra time to wait after each 1 mm before sampling, s."""
     force_limit: float = 1.2
@@ -39,8 +41,8 @@ class PushConfig:
     """Largest heading |phi| accepted, radians."""
     max_lateral_rate: float = 0.001
     """Largest change of contact location per step, metres."""
-    retract_distance: float = 0.005
-    retract_time: float = 0.05
+    retract_distance: float = 0.003
+    retract_time: float = 0.01
     force_check_every: int = 1
     """Physics steps between force-limit checks."""
 
@@ -257,7 +259,7 @@ def _advance(
     """Drive the finger's target from ``old`` to ``new`` at ``config.speed``, then wait
     ``config.settle_time``. Returns whether the force limit tripped and the peak in-plane force."""
     dt = sim.physics.timestep
-    n_move = max(1, round(config.step_length / config.speed / dt))
+    n_move = max(1, round(float(np.linalg.norm(new - old)) / config.speed / dt))
     n_total = n_move + round(config.settle_time / dt)
     limit2 = config.force_limit**2
     peak2 = 0.0

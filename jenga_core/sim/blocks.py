@@ -149,25 +149,31 @@ class TowerSpec:
         """Geometric analysis of which blocks should carry no load, for analysis and tests only.
 
         For each block, the gap (metres) between its top and the underside of the layer above,
-        if the layer above were a rigid plate resting on the highest supports of this layer.
-        A plate resting on three parallel supports of heights ``t_left, t_mid, t_right``
-        (the middle one centred): if the middle top is above the line through the outer two,
-        the plate balances on it and the outer blocks' clearance is how far they lie below it;
-        otherwise the plate rests on the outer two and the middle's clearance is its depth
-        below their line. The physics never reads this; looseness comes from contact.
+        if the layer above were a rigid plate, loaded at its centre, resting on three parallel
+        supports of heights ``t_left, t_mid, t_right`` (the middle one centred):
 
-        Returns an array of shape (layers, 3); the top layer (nothing above) is NaN.
+        - middle below the line through the outer two: the plate rests on the outer two and
+          the middle's gap is its depth below their line;
+        - middle the highest: the plate balances on it and both outer blocks are free, each
+          by its depth below the middle;
+        - otherwise the plate rests on the middle and the higher outer block, and the lower
+          outer block's gap is its depth below that line extended.
+
+        The physics never reads this; looseness comes from contact. Returns an array of
+        shape (layers, 3); the top layer (nothing above) is NaN.
         """
         heights = np.array([b.height for b in self.blocks]).reshape(self.layers, 3)
         out = np.full((self.layers, 3), np.nan)
         for layer in range(self.layers - 1):
             t_left, t_mid, t_right = heights[layer]
-            chord = 0.5 * (t_left + t_right)
             row = np.zeros(3)
-            if t_mid >= chord:
+            if t_mid < 0.5 * (t_left + t_right):
+                row[1] = 0.5 * (t_left + t_right) - t_mid
+            elif t_mid >= max(t_left, t_right):
                 row[0] = t_mid - t_left
                 row[2] = t_mid - t_right
             else:
-                row[1] = chord - t_mid
+                low, high = (0, 2) if t_left < t_right else (2, 0)
+                row[low] = (2.0 * t_mid - heights[layer, high]) - heights[layer, low]
             out[layer] = row
         return out

@@ -24,9 +24,11 @@ class PhysicsConfig:
     """(dmin, dmax, width, midpoint, power): impedance rises from dmin to dmax over ``width``
     metres of penetration. dmax near 1 is what keeps penetration far below the height spread."""
     impratio: float = 10.0
-    noslip_iterations: int = 5
+    noslip_iterations: int = 10
     """Noslip post-processing of friction while the tower stands alone: without it, soft
-    friction lets a standing tower creep by up to 0.7 mm in 10 s."""
+    friction lets a standing tower creep by up to 0.7 mm in 10 s; 5 iterations at a 1e-6
+    tolerance still left one tower in 20 creeping 0.33 mm (a block on a 0.2 mm slope)."""
+    noslip_tolerance: float = 1e-10
     contact_noslip_iterations: int = 0
     """Noslip iterations while the robot touches the tower (pushes, grasps). Noslip costs
     about 40% of a step once the probe is in contact; its job, stopping a tower left alone

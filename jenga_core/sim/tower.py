@@ -107,6 +107,7 @@ def _set_options(m: mujoco.MjSpec, physics: PhysicsConfig) -> None:
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     opt.impratio = physics.impratio
     opt.noslip_iterations = physics.noslip_iterations
+    opt.noslip_tolerance = physics.noslip_tolerance
     opt.iterations = physics.iterations
     opt.tolerance = physics.tolerance
     opt.ls_iterations = physics.ls_iterations
@@ -220,7 +221,7 @@ def _add_gripper(m: mujoco.MjSpec, spec: TowerSpec, finger: FingerConfig) -> Non
                 name1="gripper",
                 name2=f"block_{block}",
                 active=False,
-                solref=[0.01, 1.0],
+                solref=[0.004, 1.0],
                 data=[0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0],
             )
 
@@ -418,6 +419,19 @@ class TowerSim:
             mujoco.mju_quat2Mat(ref[i], self.ref_quat[i])
         c = np.dot(self._top_up_axis(now), self._top_up_axis(ref.reshape(-1, 3, 3)))
         return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+    def teleport_block(self, block: BlockId, position: np.ndarray, quaternion: np.ndarray) -> None:
+        """Put ``block`` at a pose (world frame; centre (3,) metres, quaternion (w, x, y, z)), at rest.
+
+        For the robot's transfers of a grasped block through free space, and for tests;
+        contact with the tower is always made by stepping the physics.
+        """
+        joint = self.model.joint(f"free_{block}")
+        adr, dof = joint.qposadr[0], joint.dofadr[0]
+        self.data.qpos[adr : adr + 3] = position
+        self.data.qpos[adr + 3 : adr + 7] = quaternion
+        self.data.qvel[dof : dof + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
 
     def set_reference(self) -> None:
         """Make the present pose of every block the unperturbed tower."""

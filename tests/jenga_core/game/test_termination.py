@@ -3,7 +3,6 @@ from __future__ import annotations
 import numpy as np
 
 from jenga_core.game.termination import Termination, TerminationConfig, check, dropped_blocks, toppled
-from jenga_core.primitives.extract import _teleport_block
 from jenga_core.sim.blocks import BlockId, Position
 from tests.conftest import SettledTower
 
@@ -17,7 +16,7 @@ def test_a_standing_tower_has_not_terminated(tower: SettledTower) -> None:
 def test_a_block_on_the_table_beside_the_tower_is_dropped(tower: SettledTower) -> None:
     sim = tower.fresh()
     block = BlockId(6, Position.LEFT)
-    _teleport_block(sim, block, np.array([0.12, 0.0, 0.0075]), IDENTITY)
+    sim.teleport_block(block, np.array([0.12, 0.0, 0.0075]), IDENTITY)
     config = TerminationConfig()
     assert dropped_blocks(sim, config) == [block.index]
     assert dropped_blocks(sim, config, held=block.index) == []
@@ -28,7 +27,7 @@ def test_a_block_pushed_out_but_resting_is_not_dropped(tower: SettledTower) -> N
     sim = tower.fresh()
     block = BlockId(6, Position.MIDDLE)
     pose = sim.block_pose(block)
-    _teleport_block(sim, block, pose.position + np.array([0.0, 0.04, 0.0]), pose.quaternion)
+    sim.teleport_block(block, pose.position + np.array([0.0, 0.04, 0.0]), pose.quaternion)
     assert dropped_blocks(sim, TerminationConfig()) == []
 
 
@@ -36,8 +35,8 @@ def test_four_blocks_scattered_is_a_toppled_tower(tower: SettledTower) -> None:
     sim = tower.fresh()
     config = TerminationConfig()
     for i, layer in enumerate((14, 15, 16)):
-        _teleport_block(sim, BlockId(layer, Position.LEFT), np.array([0.2, 0.05 * i, 0.0075]), IDENTITY)
+        sim.teleport_block(BlockId(layer, Position.LEFT), np.array([0.2, 0.05 * i, 0.0075]), IDENTITY)
     assert not toppled(sim, config), "three fallen blocks are not yet a toppled tower"
-    _teleport_block(sim, BlockId(17, Position.LEFT), np.array([0.2, 0.2, 0.0075]), IDENTITY)
+    sim.teleport_block(BlockId(17, Position.LEFT), np.array([0.2, 0.2, 0.0075]), IDENTITY)
     assert toppled(sim, config)
     assert check(sim, config) == Termination.TOWER_TOPPLED

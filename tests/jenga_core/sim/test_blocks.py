@@ -52,11 +52,19 @@ def _spec_with_heights(rows: list[tuple[float, float, float]]) -> TowerSpec:
 def test_support_clearance_geometry() -> None:
     mm = 0.001
     spec = _spec_with_heights(
-        [(15 * mm, 14.8 * mm, 15 * mm), (14.8 * mm, 15 * mm, 14.9 * mm), (15 * mm, 15 * mm, 15 * mm)]
+        [
+            (15 * mm, 14.8 * mm, 15 * mm),
+            (14.8 * mm, 15 * mm, 14.9 * mm),
+            (14.6 * mm, 14.9 * mm, 15 * mm),
+            (15 * mm, 15 * mm, 15 * mm),
+        ]
     )
     clearance = spec.support_clearance()
     # A low middle block is the free one; the outer two carry the layer above.
     assert clearance[0] == pytest.approx([0.0, 0.2 * mm, 0.0], abs=1e-9)
     # A high middle block carries the layer above alone: both outer blocks are free.
     assert clearance[1] == pytest.approx([0.2 * mm, 0.0, 0.1 * mm], abs=1e-9)
-    assert np.isnan(clearance[2]).all()
+    # A middle block between its neighbours carries the plate with the higher one; the lower
+    # one lies 0.2 mm under that line extended (14.9 - 0.1 = 14.8 mm above 14.6 mm).
+    assert clearance[2] == pytest.approx([0.2 * mm, 0.0, 0.0], abs=1e-9)
+    assert np.isnan(clearance[3]).all()

@@ -4,7 +4,6 @@ import mujoco
 import numpy as np
 
 from jenga_core.game.movability import LOAD_THRESHOLD, measure_drift
-from jenga_core.primitives.extract import _teleport_block
 from jenga_core.sim.blocks import BlockId, Position, TowerSpec
 from jenga_core.sim.tower import RADIUS_OF_GYRATION, TowerSim
 from tests.conftest import SettledTower
@@ -57,7 +56,7 @@ def test_perturbation_measures_displacement_of_other_blocks(tower: SettledTower)
     turn, quat = np.zeros(4), np.zeros(4)
     mujoco.mju_axisAngle2Quat(turn, np.array([0.0, 0.0, 1.0]), 0.1)
     mujoco.mju_mulQuat(quat, turn, pose.quaternion)
-    _teleport_block(sim, moved, pose.position + np.array([0.003, 0.004, 0.0]), quat)
+    sim.teleport_block(moved, pose.position + np.array([0.003, 0.004, 0.0]), quat)
     expected = np.hypot(0.005, RADIUS_OF_GYRATION * 0.1)
     assert abs(sim.block_displacements()[moved.index] - expected) < 1e-6
     assert abs(sim.tower_perturbation() - expected / 54) < 1e-6
