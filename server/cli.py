@@ -11,8 +11,8 @@ import argparse
 import json
 import math
 import os
+import subprocess
 import sys
-import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
@@ -77,46 +77,181 @@ def _map_parallel(
 
 
 # -- explore -----------------------------------------------------------------------------
+def code_version() -> str:
+    """The package version and, in a git checkout, the commit."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        ver = version("jenga-lab")
+    except PackageNotFoundError:
+        ver = "0+unknown"
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short=12", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ver
+    return f"{ver}+g{head}"
+
+
+def open_store() -> Any:
+    from jenga_core.store.store import TrialStore
+
+    return TrialStore.open(get_settings().database)
+
+
 def cmd_explore(args: argparse.Namespace) -> int:
     _prepare_gl()
     from jenga_core.game.exploration import ExplorationConfig, explore_tower, tower_seeds
     from jenga_core.game.records import TowerRun, save_runs, summarize
+    from jenga_core.primitives.records import PushRecord
+    from jenga_core.store.recording import StoreRecorder
+    from jenga_core.store.schema import RunKind, RunStatus
 
-    settings = get_settings()
     config = ExplorationConfig(max_pushes=args.max_pushes)
     seeds = tower_seeds(args.seed, args.towers)
-    bar = _progress(args.towers * len(config_playable(config)), "exploring", "push")
+    store = open_store()
+    params = {"command": "explore", "towers": args.towers, "tower_seeds": seeds, "config": asdict(config)}
+    run_id = store.open_run(RunKind.EXPLORATION, params, seed=args.seed, code_version=code_version())
+    print(f"run {run_id}: exploring {args.towers} tower(s) from seed {args.seed}", file=sys.stderr)
+    playable = len(config_playable(config))
+    bar = _progress(args.towers * playable, "exploring", "push")
+
+    class Listener(StoreRecorder):
+        def pushed(self, record: PushRecord) -> None:
+            super().pushed(record)
+            bar.update(1)
+
+        def tower_ended(self, run: TowerRun) -> None:
+            super().tower_ended(run)
+            bar.update(playable - len(run.pushes))
 
     def one(tower_seed: int) -> TowerRun:
-        return explore_tower(tower_seed, config, on_push=lambda _r: bar.update(1))
+        return explore_tower(tower_seed, config, Listener(store, run_id))
 
-    def done(run: TowerRun) -> None:
-        skipped = len(config_playable(config)) - len(run.pushes)
-        bar.update(skipped)
-
-    runs = _map_parallel(one, seeds, args.workers, done)
-    bar.close()
+    try:
+        runs = _map_parallel(one, seeds, args.workers, lambda _r: None)
+    except KeyboardInterrupt:
+        store.close_run(run_id, RunStatus.CANCELLED, "interrupted from the keyboard")
+        raise
+    except Exception as exc:
+        store.close_run(run_id, RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        bar.close()
+    store.close_run(run_id, RunStatus.FINISHED)
     summary = summarize(runs)
-    out = args.out or settings.runs_dir / f"explore_seed{args.seed}_{time.strftime('%Y%m%d-%H%M%S')}.json.gz"
-    meta = {
-        "command": "explore",
-        "seed": args.seed,
-        "towers": args.towers,
-        "tower_seeds": seeds,
-        "config": asdict(config),
-    }
-    save_runs(Path(out), runs, meta)
-    doc = {"run_file": str(out), "seed": args.seed, "tower_seeds": seeds, **asdict(summary)}
+    if args.out is not None:
+        save_runs(Path(args.out), runs, {"run_id": run_id, **params})
+    doc = {"run_id": run_id, "database": get_settings().database, "seed": args.seed, "tower_seeds": seeds}
+    doc |= asdict(summary)
+    if args.out is not None:
+        doc["run_file"] = str(args.out)
     if args.json:
         _emit_json(doc)
     else:
-        print(f"explored {summary.towers} tower(s) from seed {args.seed}; run file {out}")
+        print(f"run {run_id}: explored {summary.towers} tower(s) from seed {args.seed}")
         print(f"  pushes {summary.pushes}, samples {summary.samples}")
         print(f"  extractions {summary.extractions_placed} placed of {summary.extractions_tried} tried")
         print(f"  push ends {summary.push_ends}")
         print(f"  terminations {summary.terminations}")
         print(f"  movable fraction {summary.movable_fraction:.3f} (pushes moving their block 15 mm)")
         print(f"  {summary.samples_per_second:.1f} samples/s over {summary.wall_time:.1f} s")
+    return 0
+
+
+# -- runs / db ---------------------------------------------------------------------------
+def _run_doc(info: Any) -> dict[str, Any]:
+    doc = asdict(info)
+    for key in ("created_at", "started_at", "ended_at"):
+        doc[key] = None if doc[key] is None else doc[key].isoformat()
+    for key in ("kind", "status", "session"):
+        doc[key] = doc[key].value
+    return doc
+
+
+def _parse_param(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    key, raw = text.split("=", 1)
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key, value
+
+
+def cmd_runs_list(args: argparse.Namespace) -> int:
+    from jenga_core.store.schema import RunKind, RunStatus
+
+    store = open_store()
+    runs = store.list_runs(
+        kind=RunKind(args.kind) if args.kind else None,
+        status=RunStatus(args.status) if args.status else None,
+        params=dict(args.param or []),
+        limit=args.limit,
+        offset=args.offset,
+    )
+    if args.json:
+        _emit_json({"runs": [_run_doc(r) for r in runs], "limit": args.limit, "offset": args.offset})
+        return 0
+    if not runs:
+        print("no runs")
+        return 0
+    print(f"{'id':>6}  {'kind':<12} {'status':<12} {'seed':>6}  {'created (UTC)':<20} experiment")
+    for r in runs:
+        created = r.created_at.strftime("%Y-%m-%d %H:%M:%S")
+        print(f"{r.id:>6}  {r.kind.value:<12} {r.status.value:<12} {r.seed!s:>6}  {created:<20} {r.experiment}")
+    return 0
+
+
+def cmd_runs_show(args: argparse.Namespace) -> int:
+    from jenga_core.store.store import UnknownRunError
+
+    store = open_store()
+    try:
+        info = store.get_run(args.id)
+    except UnknownRunError as exc:
+        print(f"jenga runs show: {exc}", file=sys.stderr)
+        return 2
+    n_samples = store.count_samples(args.id)
+    doc = _run_doc(info) | {"samples": n_samples}
+    if args.parquet is not None:
+        doc["parquet"] = str(store.export_parquet(args.id, Path(args.parquet)))
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(f"run {info.id} ({info.kind.value}, {info.status.value}), experiment {info.experiment!r}")
+    print(f"  seed {info.seed}, session {info.session.value}, code {info.code_version}")
+    print(f"  created {info.created_at:%Y-%m-%d %H:%M:%S}, ended {info.ended_at or '-'}")
+    print(f"  samples {n_samples}")
+    if info.error:
+        print(f"  error: {info.error}")
+    for key, value in sorted(info.params.items()):
+        text = json.dumps(value)
+        print(f"  param {key} = {text[:100]}{'...' if len(text) > 100 else ''}")
+    if args.parquet is not None:
+        print(f"  samples written to {doc['parquet']}")
+    return 0
+
+
+def cmd_db_upgrade(args: argparse.Namespace) -> int:
+    from jenga_core.store.engine import current_revision, head_revision, make_engine, upgrade
+
+    url = get_settings().database
+    engine = make_engine(url)
+    before = current_revision(engine)
+    upgrade(engine)
+    doc = {"database": url, "from": before, "to": current_revision(engine), "head": head_revision()}
+    if args.json:
+        _emit_json(doc)
+    else:
+        print(f"{url}: schema {before or '(new)'} -> {doc['to']}")
     return 0
 
 
@@ -243,6 +378,26 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_store(args: argparse.Namespace) -> int:
+    from jenga_core.bench.store import bench_store
+
+    result = bench_store(samples=args.samples, runs=args.runs, folder=get_settings().data_dir)
+    if args.json:
+        _emit_json(asdict(result))
+        return 0
+    print(f"jenga bench store: {result.database}")
+    print(
+        f"  insert   {result.insert_samples_per_second:10.0f} samples/s  ({result.samples} samples,"
+        " one transaction a push; target >= 50,000)"
+    )
+    print(f"  read     {result.read_seconds:10.3f} s for {result.read_samples} samples as arrays (target < 0.5 s)")
+    print(
+        f"  list     {result.list_ms_median:10.2f} ms median, {result.list_ms_p95:.2f} ms p95,"
+        f" filtered and paged over {result.runs} runs (target < 20 ms)"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jenga", description="Jenga Lab: see, feel, act.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -252,10 +407,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=_positive_int, default=1, help="towers simulated side by side")
     p.add_argument("--max-pushes", type=_positive_int, default=None, help="stop each tower after this many pushes")
-    p.add_argument("--out", type=Path, default=None, help="run file (.json.gz); default under JENGA_DATA_DIR/runs")
+    p.add_argument("--out", type=Path, default=None, help="also write a run file (.json.gz)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_explore)
 
+    _add_store_commands(sub)
+    _add_sim_commands(sub)
+    return parser
+
+
+def _add_store_commands(sub: Any) -> None:
+    runs = sub.add_parser("runs", help="runs in the trial database").add_subparsers(dest="runs_command", required=True)
+    p = runs.add_parser("list", help="runs, newest first")
+    p.add_argument("--kind", choices=["exploration", "training", "game", "evaluation"])
+    p.add_argument("--status", choices=["queued", "running", "finished", "failed", "cancelled", "interrupted"])
+    p.add_argument("--param", type=_parse_param, action="append", help="KEY=VALUE (JSON value), repeatable")
+    p.add_argument("--limit", type=_positive_int, default=20)
+    p.add_argument("--offset", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_runs_list)
+    p = runs.add_parser("show", help="one run")
+    p.add_argument("id", type=int)
+    p.add_argument("--parquet", type=Path, default=None, help="export the run's samples to this Parquet file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_runs_show)
+
+    dbp = sub.add_parser("db", help="the trial database").add_subparsers(dest="db_command", required=True)
+    p = dbp.add_parser("upgrade", help="run the schema migrations")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_db_upgrade)
+
+
+def _add_sim_commands(sub: Any) -> None:
     tower = sub.add_parser("tower", help="tower statistics").add_subparsers(dest="tower_command", required=True)
     p = tower.add_parser("stats", help="movable fraction and standing drift of random towers")
     p.add_argument("--towers", type=_positive_int, default=20)
@@ -282,7 +465,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_sim)
-    return parser
+    p = bench.add_parser("store", help="trial database insert, read-back and query speed")
+    p.add_argument("--samples", type=_positive_int, default=100_000)
+    p.add_argument("--runs", type=_positive_int, default=10_000)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_store)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -14,13 +14,21 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
 class Settings(BaseSettings):
-    """``JENGA_DATA_DIR``: where runs write (default ``data/``); ``JENGA_MUJOCO_GL``: MuJoCo's
-    offscreen rendering back end (``egl`` or ``osmesa``)."""
+    """``JENGA_DATA_DIR``: where runs write (default ``data/``); ``JENGA_DATABASE_URL``: the
+    trial database (default: SQLite file ``jenga.db`` in the data folder; any SQLAlchemy URL,
+    e.g. ``postgresql+psycopg://...``); ``JENGA_MUJOCO_GL``: MuJoCo's offscreen rendering
+    back end (``egl`` or ``osmesa``)."""
 
     model_config = SettingsConfigDict(env_prefix="JENGA_", extra="ignore")
 
     data_dir: Path = Field(default=Path("data"))
     mujoco_gl: str = Field(default="egl", pattern="^(egl|osmesa|glfw)$")
+    database_url: str | None = None
+
+    @property
+    def database(self) -> str:
+        """The database URL in force."""
+        return self.database_url or f"sqlite:///{(self.data_dir / 'jenga.db').as_posix()}"
 
     @property
     def runs_dir(self) -> Path:

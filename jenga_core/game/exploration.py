@@ -8,8 +8,8 @@ until every playable block has been tried, a block has dropped, or the tower has
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -72,7 +72,32 @@ class ExplorationConfig:
     """Stop a tower after this many pushes (a budget for quick runs; None: no budget)."""
 
 
-ProgressFn = Callable[[PushRecord], None]
+class ExplorationListener(Protocol):
+    """Told what happens as a tower is explored (a recorder, a progress bar, a viewer)."""
+
+    def tower_started(self, spec: TowerSpec) -> None: ...
+
+    def pushed(self, record: PushRecord) -> None: ...
+
+    def extracted(self, record: ExtractionRecord) -> None: ...
+
+    def tower_ended(self, run: TowerRun) -> None: ...
+
+
+class NoListener:
+    """An :class:`ExplorationListener` that does nothing; subclass it to hear some events."""
+
+    def tower_started(self, spec: TowerSpec) -> None:
+        return None
+
+    def pushed(self, record: PushRecord) -> None:
+        return None
+
+    def extracted(self, record: ExtractionRecord) -> None:
+        return None
+
+    def tower_ended(self, run: TowerRun) -> None:
+        return None
 
 
 def tower_seeds(seed: int, towers: int) -> list[int]:
@@ -83,15 +108,18 @@ def tower_seeds(seed: int, towers: int) -> list[int]:
 def explore_tower(
     tower_seed: int,
     config: ExplorationConfig,
-    on_push: ProgressFn | None = None,
+    listener: ExplorationListener | None = None,
 ) -> TowerRun:
     """Run the nominal execution loop on a new tower built from ``tower_seed``.
 
+    ``listener`` hears of the tower, each push and extraction as they happen, and the end.
     The same seed and config give the same run, sample for sample.
     """
+    events: ExplorationListener = listener or NoListener()
     wall0 = time.perf_counter()
     spec = TowerSpec.sample(tower_seed, config.tower)
     sim = TowerSim(spec, config.physics, settle_time=config.settle_time)
+    events.tower_started(spec)
     rng = np.random.default_rng(np.random.SeedSequence([tower_seed, 1]))
     policy = RandomPushPolicy(rng, heading_sd=config.heading_sd, lateral_sd=config.lateral_sd)
     layout = TopLayout(first_layer=spec.layers)
@@ -106,13 +134,14 @@ def explore_tower(
         block = untried.pop(int(rng.integers(len(untried))))
         record = push(sim, block, policy, config.push, extract_displacement=config.extract.trigger_displacement)
         pushes.append(record)
-        if on_push is not None:
-            on_push(record)
+        events.pushed(record)
         termination = check(sim, config.termination)
         if termination is None and record.end == PushEnd.EXTRACTABLE:
-            extractions.append(extract_place(sim, block, layout, rng, config.extract))
+            extraction = extract_place(sim, block, layout, rng, config.extract)
+            extractions.append(extraction)
+            events.extracted(extraction)
             termination = check(sim, config.termination)
-    return TowerRun(
+    run = TowerRun(
         spec=spec,
         pushes=tuple(pushes),
         extractions=tuple(extractions),
@@ -120,3 +149,5 @@ def explore_tower(
         sim_time=sim.time,
         wall_time=time.perf_counter() - wall0,
     )
+    events.tower_ended(run)
+    return run

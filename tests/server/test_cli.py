@@ -33,17 +33,45 @@ def one_json_object(stdout: str) -> dict[str, object]:
     return doc
 
 
-def test_explore_writes_a_run_file_and_prints_one_json_object(tmp_path: Path) -> None:
-    proc = run_jenga(["explore", "--towers", "1", "--seed", "3", "--max-pushes", "3", "--json"], tmp_path)
+def test_explore_records_into_the_database_and_prints_one_json_object(tmp_path: Path) -> None:
+    out = tmp_path / "copy.json.gz"
+    args = ["explore", "--towers", "1", "--seed", "3", "--max-pushes", "3", "--out", str(out), "--json"]
+    proc = run_jenga(args, tmp_path)
     assert proc.returncode == 0, proc.stderr
     doc = one_json_object(proc.stdout)
     assert doc["pushes"] == 3
     assert doc["terminations"] == {"push_budget": 1}
-    run_file = Path(str(doc["run_file"]))
-    assert run_file.is_relative_to(tmp_path / "runs")
-    runs, meta = load_runs(run_file)
-    assert meta["seed"] == 3
+    run_id = doc["run_id"]
+    assert isinstance(run_id, int)
+    assert (tmp_path / "jenga.db").exists()
+    shown = run_jenga(["runs", "show", str(run_id), "--json"], tmp_path)
+    assert shown.returncode == 0, shown.stderr
+    info = one_json_object(shown.stdout)
+    assert info["status"] == "finished"
+    assert info["kind"] == "exploration"
+    assert info["samples"] == doc["samples"]
+    assert info["seed"] == 3
+    listed = one_json_object(run_jenga(["runs", "list", "--kind", "exploration", "--json"], tmp_path).stdout)
+    listed_runs = listed["runs"]
+    assert isinstance(listed_runs, list)
+    assert [r["id"] for r in listed_runs] == [run_id]
+    runs, meta = load_runs(out)
+    assert meta["run_id"] == run_id
     assert sum(len(p.samples) for p in runs[0].pushes) == doc["samples"]
+
+
+def test_runs_show_of_an_unknown_run_is_refused(tmp_path: Path) -> None:
+    proc = run_jenga(["runs", "show", "99"], tmp_path)
+    assert proc.returncode == 2
+    assert "no run with id 99" in proc.stderr
+
+
+def test_db_upgrade_creates_the_schema(tmp_path: Path) -> None:
+    doc = one_json_object(run_jenga(["db", "upgrade", "--json"], tmp_path).stdout)
+    assert doc["from"] is None
+    assert doc["to"] == doc["head"]
+    again = one_json_object(run_jenga(["db", "upgrade", "--json"], tmp_path).stdout)
+    assert again["from"] == again["to"] == doc["head"]
 
 
 def test_explore_prints_a_readable_summary(tmp_path: Path) -> None:

@@ -1,0 +1,1 @@
+"""The trial database: runs, towers, pushes, samples, models and games, through SQLAlchemy."""

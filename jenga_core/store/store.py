@@ -1,0 +1,543 @@
+"""The store API: write runs as they happen, read them back as arrays, frames or Parquet.
+
+One writer path: every write of a :class:`TrialStore` goes through one lock and one short
+transaction, and SQLite runs in WAL mode with a busy timeout, so concurrent sessions queue
+instead of failing. Each push is committed together with its samples: a crash loses at most
+the push in flight. Bad input raises :class:`StoreError` before anything is written.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import gc
+import json
+import math
+import os
+import socket
+import threading
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from sqlalchemy import Engine, and_, bindparam, func, insert, select, update
+from sqlalchemy.orm import Session
+
+from jenga_core.primitives.records import (
+    ACTION_DIM,
+    ACTION_FIELDS,
+    STATE_DIM,
+    STATE_FIELDS,
+    ExtractionRecord,
+    PushRecord,
+)
+from jenga_core.sim.blocks import TowerSpec
+from jenga_core.store import schema as db
+from jenga_core.store.engine import checkpoint, current_revision, head_revision, make_engine, upgrade
+
+_F8 = np.dtype("<f8")
+SAMPLE_VECTORS: dict[str, int] = {
+    "state": STATE_DIM,
+    "action": ACTION_DIM,
+    "next_state": STATE_DIM,
+    "block_pose": 4,
+    "finger_position": 3,
+    "wrist_force": 3,
+}
+"""Each stored sample vector and its length, in the order they lie in a sample's blob."""
+SAMPLE_WIDTH = sum(SAMPLE_VECTORS.values())
+
+
+class StoreError(ValueError):
+    """Bad input to the store: nothing was written."""
+
+
+class UnknownRunError(StoreError, LookupError):
+    pass
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    id: int
+    experiment: str
+    kind: db.RunKind
+    status: db.RunStatus
+    session: db.SessionKind
+    seed: int | None
+    code_version: str
+    created_at: dt.datetime
+    started_at: dt.datetime | None
+    ended_at: dt.datetime | None
+    params: dict[str, Any]
+    error: str | None
+
+
+@dataclass(frozen=True)
+class SampleArrays:
+    """Samples as arrays, one row per sample: ``state`` (n, 9), ``action`` (n, 3),
+    ``next_state`` (n, 9), ``block_pose`` (n, 4), ``finger_position`` (n, 3), ``wrist_force``
+    (n, 3), and ``run_id``, ``push_id``, ``step``, ``time`` (n,)."""
+
+    run_id: np.ndarray
+    push_id: np.ndarray
+    step: np.ndarray
+    time: np.ndarray
+    state: np.ndarray
+    action: np.ndarray
+    next_state: np.ndarray
+    block_pose: np.ndarray
+    finger_position: np.ndarray
+    wrist_force: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.step)
+
+
+def _pack_samples(record: PushRecord) -> list[bytes]:
+    """Validate every sample's vectors; one float64 blob per sample (``SAMPLE_VECTORS`` order)."""
+    n = len(record.samples)
+    if n == 0:
+        return []
+    blocks = []
+    for name, width in SAMPLE_VECTORS.items():
+        try:
+            block = np.asarray([getattr(x, name) for x in record.samples], dtype=_F8)
+        except ValueError:
+            block = np.zeros((0, 0))
+        if block.shape != (n, width):
+            k, shape = next(
+                (k, np.shape(getattr(x, name)))
+                for k, x in enumerate(record.samples)
+                if np.shape(getattr(x, name)) != (width,)
+            )
+            raise StoreError(f"sample {k}: {name} must have shape ({width},), got {shape}")
+        if not np.isfinite(block).all():
+            k = int(np.flatnonzero(~np.isfinite(block).all(axis=1))[0])
+            raise StoreError(f"sample {k}: {name} has a non-finite value: {block[k].tolist()}")
+        blocks.append(block)
+    raw = np.hstack(blocks).tobytes()
+    size = SAMPLE_WIDTH * _F8.itemsize
+    return [raw[i * size : (i + 1) * size] for i in range(n)]
+
+
+def _param_text(value: Any) -> str:
+    try:
+        return json.dumps(value, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise StoreError(f"parameter value {value!r} is not JSON: {exc}") from exc
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class TrialStore:
+    """Runs and what they recorded, in one database (see :mod:`jenga_core.store.schema`)."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._write = threading.Lock()
+        # The hot path (a push and its samples) runs pre-compiled statements through the
+        # driver: SQLAlchemy's per-row parameter processing cost more than SQLite's insert.
+        self._sample_cols = ["run_id", "push_id", "step", "time", "data"]
+        self._push_cols = [c.name for c in db.Push.__table__.c if c.name != "id"]
+        self._sample_insert = self._compile(insert(db.Sample), self._sample_cols)
+        push_insert = insert(db.Push).returning(db.Push.id)
+        self._push_insert = self._compile(push_insert, self._push_cols)
+        self._status_select = str(
+            select(db.Run.__table__.c.status)
+            .where(db.Run.__table__.c.id == bindparam("id"))
+            .compile(dialect=engine.dialect)
+        )
+        self._processors: dict[str, Any] = {}
+        for c in self._push_cols:
+            self._processors[c] = db.Push.__table__.c[c].type.bind_processor(engine.dialect)
+        self._positional = engine.dialect.paramstyle in ("qmark", "format", "numeric")
+
+    @classmethod
+    def open(cls, url: str, *, recover: bool = True) -> TrialStore:
+        """Open the database at ``url``, upgrading a new or old schema first, and (with
+        ``recover``) mark runs whose writer is gone as interrupted."""
+        engine = make_engine(url)
+        if current_revision(engine) != head_revision():
+            upgrade(engine)
+        store = cls(engine)
+        if recover:
+            store.recover_interrupted()
+        return store
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    # -- runs ---------------------------------------------------------------------------
+    def open_run(
+        self,
+        kind: db.RunKind,
+        params: Mapping[str, Any],
+        *,
+        seed: int | None = None,
+        session: db.SessionKind = db.SessionKind.SIM,
+        experiment: str = "default",
+        code_version: str = "unknown",
+    ) -> int:
+        """Create a run in status ``running``; returns its id."""
+        texts = {str(k): _param_text(v) for k, v in params.items()}
+        now = db.utcnow()
+        with self._write, Session(self.engine) as s, s.begin():
+            exp = s.scalar(select(db.Experiment).where(db.Experiment.name == experiment))
+            if exp is None:
+                exp = db.Experiment(name=experiment)
+                s.add(exp)
+                s.flush()
+            run = db.Run(
+                experiment_id=exp.id,
+                kind=db.RunKind(kind),
+                status=db.RunStatus.RUNNING,
+                session=db.SessionKind(session),
+                seed=seed,
+                code_version=code_version,
+                created_at=now,
+                started_at=now,
+                host=socket.gethostname(),
+                host_pid=os.getpid(),
+            )
+            s.add(run)
+            s.flush()
+            s.add_all(db.Param(run_id=run.id, key=k, value=v) for k, v in texts.items())
+            return run.id
+
+    def log_params(self, run_id: int, params: Mapping[str, Any]) -> None:
+        """Add parameters; a parameter already written may not change."""
+        texts = {str(k): _param_text(v) for k, v in params.items()}
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            existing = {p.key: p.value for p in s.scalars(select(db.Param).where(db.Param.run_id == run_id))}
+            for key, text in texts.items():
+                if key in existing and existing[key] != text:
+                    raise StoreError(f"run {run_id}: parameter {key!r} is {existing[key]}, it cannot change to {text}")
+            s.add_all(db.Param(run_id=run_id, key=k, value=v) for k, v in texts.items() if k not in existing)
+
+    def close_run(self, run_id: int, status: db.RunStatus, error: str | None = None) -> None:
+        status = db.RunStatus(status)
+        if status in (db.RunStatus.RUNNING, db.RunStatus.QUEUED):
+            raise StoreError(f"a run is closed with a final status, not {status.value!r}")
+        with self._write, Session(self.engine) as s, s.begin():
+            run = self._require_run(s, run_id)
+            run.status = status
+            run.ended_at = db.utcnow()
+            run.error = error
+        checkpoint(self.engine)
+
+    def recover_interrupted(self) -> list[int]:
+        """Mark ``running`` runs whose writing process on this host is gone as interrupted."""
+        host = socket.gethostname()
+        with self._write, Session(self.engine) as s, s.begin():
+            rows = s.execute(
+                select(db.Run.id, db.Run.host, db.Run.host_pid).where(db.Run.status == db.RunStatus.RUNNING)
+            ).all()
+            dead = [rid for rid, h, pid in rows if h == host and (pid is None or not _process_alive(pid))]
+            if dead:
+                s.execute(
+                    update(db.Run)
+                    .where(db.Run.id.in_(dead))
+                    .values(status=db.RunStatus.INTERRUPTED, ended_at=db.utcnow())
+                )
+            return dead
+
+    # -- what a run records ---------------------------------------------------------------
+    def add_tower(self, run_id: int, spec: TowerSpec) -> int:
+        doc = {"seed": spec.seed, "config": asdict(spec.config), "blocks": [asdict(b) for b in spec.blocks]}
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            tower = db.Tower(run_id=run_id, seed=spec.seed, spec=doc)
+            s.add(tower)
+            s.flush()
+            return tower.id
+
+    def set_tower_termination(self, tower_id: int, termination: str) -> None:
+        with self._write, Session(self.engine) as s, s.begin():
+            s.execute(update(db.Tower).where(db.Tower.id == tower_id).values(termination=termination))
+
+    def append_push(self, run_id: int, tower_id: int, ordinal: int, record: PushRecord) -> int:
+        """Write a push and all its samples in one transaction; returns the push's id."""
+        blobs = _pack_samples(record)
+        for name in ("displacement", "max_force", "perturbation"):
+            if not math.isfinite(getattr(record, name)):
+                raise StoreError(f"push {name} is not finite: {getattr(record, name)}")
+        push_row = {
+            "run_id": run_id,
+            "tower_id": tower_id,
+            "ordinal": ordinal,
+            "layer": record.layer,
+            "position": record.position,
+            "end": record.end.value,
+            "displacement": record.displacement,
+            "max_force": record.max_force,
+            "perturbation": record.perturbation,
+            "n_samples": len(blobs),
+            "created_at": db.utcnow(),
+        }
+        with self._write, self._driver_transaction() as cur:
+            cur.execute(self._status_select, (run_id,) if self._positional else {"id": run_id})
+            found = cur.fetchone()
+            if found is None:
+                raise UnknownRunError(f"no run with id {run_id}")
+            if found[0] != db.RunStatus.RUNNING.value:
+                raise StoreError(f"run {run_id} is {found[0]}; only a running run takes new records")
+            cur.execute(self._push_insert, self._bind(push_row, self._push_cols))
+            push_id = int(cur.fetchone()[0])
+            if blobs:
+                # Plain ints, floats and bytes need no type processing on any driver.
+                rows: list[Any] = [
+                    (run_id, push_id, int(x.step), float(x.time), blob)
+                    for x, blob in zip(record.samples, blobs, strict=True)
+                ]
+                if not self._positional:
+                    rows = [dict(zip(self._sample_cols, r, strict=True)) for r in rows]
+                cur.executemany(self._sample_insert, rows)
+            return push_id
+
+    def append_extraction(self, run_id: int, tower_id: int, push_id: int | None, record: ExtractionRecord) -> int:
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id, running=True)
+            row = db.Extraction(
+                run_id=run_id,
+                tower_id=tower_id,
+                push_id=push_id,
+                layer=record.layer,
+                position=record.position,
+                end=record.end.value,
+                slot_layer=None if record.slot is None else record.slot[0],
+                slot_position=None if record.slot is None else record.slot[1],
+                perturbation=record.perturbation,
+                placement_error=None if math.isnan(record.placement_error) else record.placement_error,
+            )
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def log_metric(self, run_id: int, key: str, value: float, step: int, step_kind: db.StepKind) -> None:
+        """Append a metric value (metrics are never overwritten)."""
+        if not math.isfinite(value):
+            raise StoreError(f"metric {key!r} value is not finite: {value}")
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            s.add(db.Metric(run_id=run_id, key=key, value=float(value), step=step, step_kind=db.StepKind(step_kind)))
+
+    def metrics(self, run_id: int, key: str) -> list[tuple[int, float]]:
+        """A metric's history: (step, value) in the order written."""
+        with Session(self.engine) as s:
+            self._require_run(s, run_id)
+            rows = s.execute(
+                select(db.Metric.step, db.Metric.value)
+                .where(db.Metric.run_id == run_id, db.Metric.key == key)
+                .order_by(db.Metric.id)
+            ).all()
+            return [(int(step), float(value)) for step, value in rows]
+
+    # -- reading ------------------------------------------------------------------------
+    def get_run(self, run_id: int) -> RunInfo:
+        with Session(self.engine) as s:
+            return self._info(s, self._require_run(s, run_id))
+
+    def list_runs(
+        self,
+        *,
+        kind: db.RunKind | None = None,
+        status: db.RunStatus | None = None,
+        params: Mapping[str, Any] | None = None,
+        since: dt.datetime | None = None,
+        until: dt.datetime | None = None,
+        newest_first: bool = True,
+        limit: int = 50,
+        offset: int = 0,
+    ) -> list[RunInfo]:
+        """Runs filtered by kind, status, parameter values (equality) and creation time,
+        ordered by creation time and paged."""
+        if limit < 1 or offset < 0:
+            raise StoreError(f"limit must be >= 1 and offset >= 0, got {limit} and {offset}")
+        q = select(db.Run)
+        conds = []
+        if kind is not None:
+            conds.append(db.Run.kind == db.RunKind(kind))
+        if status is not None:
+            conds.append(db.Run.status == db.RunStatus(status))
+        if since is not None:
+            conds.append(db.Run.created_at >= since)
+        if until is not None:
+            conds.append(db.Run.created_at < until)
+        for key, value in (params or {}).items():
+            sub = select(db.Param.run_id).where(db.Param.key == key, db.Param.value == _param_text(value))
+            conds.append(db.Run.id.in_(sub))
+        if conds:
+            q = q.where(and_(*conds))
+        order = db.Run.created_at.desc() if newest_first else db.Run.created_at.asc()
+        q = q.order_by(order, db.Run.id.desc() if newest_first else db.Run.id.asc()).limit(limit).offset(offset)
+        with Session(self.engine) as s:
+            runs = list(s.scalars(q))
+            params_by_run = self._params(s, [r.id for r in runs])
+            names = {int(i): str(n) for i, n in s.execute(select(db.Experiment.id, db.Experiment.name))}
+            return [self._info(s, r, params_by_run.get(r.id, {}), names) for r in runs]
+
+    def count_samples(self, run_id: int) -> int:
+        with Session(self.engine) as s:
+            self._require_run(s, run_id)
+            return int(s.scalar(select(func.count()).select_from(db.Sample).where(db.Sample.run_id == run_id)) or 0)
+
+    def run_samples(self, run_ids: int | Iterable[int]) -> SampleArrays:
+        """The samples of one run or several, as arrays, in write order (run, push, step)."""
+        ids = [int(run_ids)] if isinstance(run_ids, int) else [int(r) for r in run_ids]
+        with Session(self.engine) as s:
+            for rid in ids:
+                self._require_run(s, rid)
+        stmt = (
+            select(db.Sample.run_id, db.Sample.push_id, db.Sample.step, db.Sample.time, db.Sample.data)
+            .where(db.Sample.run_id.in_(ids))
+            .order_by(db.Sample.run_id, db.Sample.push_id, db.Sample.step)
+        )
+        # Plain DB-API rows: SQLAlchemy's row processing would cost more than the query here.
+        sql = str(stmt.compile(dialect=self.engine.dialect, compile_kwargs={"literal_binds": True}))
+        gc_was_on = gc.isenabled()
+        gc.disable()  # 100,000 rows make 500,000 objects, none in a cycle: no need to scan them
+        try:
+            with self._driver_transaction() as cur:
+                cur.execute(sql)
+                rows = cur.fetchall()
+        finally:
+            if gc_was_on:
+                gc.enable()
+        run_col, push_col, step_col, time_col, data_col = zip(*rows, strict=True) if rows else ((),) * 5
+        flat = np.frombuffer(b"".join(data_col), dtype=_F8).reshape(len(rows), SAMPLE_WIDTH)
+        vectors, start = {}, 0
+        for name, width in SAMPLE_VECTORS.items():
+            vectors[name] = flat[:, start : start + width]
+            start += width
+        return SampleArrays(
+            run_id=np.asarray(run_col, dtype=np.int64),
+            push_id=np.asarray(push_col, dtype=np.int64),
+            step=np.asarray(step_col, dtype=np.int64),
+            time=np.asarray(time_col, dtype=float),
+            **vectors,
+        )
+
+    def training_set(self, run_ids: Iterable[int] | None = None) -> SampleArrays:
+        """Samples of many exploration runs: the given ones, or every finished exploration."""
+        if run_ids is None:
+            with Session(self.engine) as s:
+                run_ids = list(
+                    s.scalars(
+                        select(db.Run.id).where(
+                            db.Run.kind == db.RunKind.EXPLORATION, db.Run.status == db.RunStatus.FINISHED
+                        )
+                    )
+                )
+        return self.run_samples(list(run_ids))
+
+    def samples_frame(self, run_ids: int | Iterable[int]) -> pd.DataFrame:
+        """The samples as a pandas DataFrame with one named column per vector component
+        (``s_q_x`` .. ``s_J_y``, ``a_phi`` .., ``s1_q_x`` .., ``block_x`` ..)."""
+        arr = self.run_samples(run_ids)
+        data: dict[str, np.ndarray] = {"run_id": arr.run_id, "push_id": arr.push_id, "step": arr.step, "time": arr.time}
+        names = {
+            "state": [f"s_{f}" for f in STATE_FIELDS],
+            "action": [f"a_{f}" for f in ACTION_FIELDS],
+            "next_state": [f"s1_{f}" for f in STATE_FIELDS],
+            "block_pose": ["block_x", "block_y", "block_z", "block_theta"],
+            "finger_position": ["finger_x", "finger_y", "finger_z"],
+            "wrist_force": ["wrist_fx", "wrist_fy", "wrist_fz"],
+        }
+        for vec, cols in names.items():
+            values = getattr(arr, vec)
+            for j, col in enumerate(cols):
+                data[col] = values[:, j]
+        return pd.DataFrame(data)
+
+    def export_parquet(self, run_ids: int | Iterable[int], path: Path) -> Path:
+        """Write the samples of the runs to a Parquet file (pandas, polars, DuckDB read it)."""
+        frame = self.samples_frame(run_ids)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        frame.to_parquet(tmp, index=False)
+        tmp.replace(path)
+        return path
+
+    # -- helpers ------------------------------------------------------------------------
+    @contextmanager
+    def _driver_transaction(self) -> Iterator[Any]:
+        """A DB-API cursor in one transaction on a pooled connection: commit or roll back."""
+        raw = self.engine.raw_connection()
+        try:
+            cur = raw.cursor()
+            try:
+                yield cur
+                raw.commit()
+            except BaseException:
+                raw.rollback()
+                raise
+            finally:
+                cur.close()
+        finally:
+            raw.close()
+
+    def _compile(self, stmt: Any, cols: list[str]) -> str:
+        values: dict[str, Any] = {c: bindparam(c) for c in cols}
+        return str(stmt.values(values).compile(dialect=self.engine.dialect))
+
+    def _bind(self, row: dict[str, Any], cols: list[str]) -> Any:
+        """Driver parameters for a row: each value through its column type's bind processor,
+        as a tuple in column order for positional parameter styles."""
+        values = {c: (row[c] if self._processors[c] is None else self._processors[c](row[c])) for c in cols}
+        return tuple(values[c] for c in cols) if self._positional else values
+
+    def _require_run(self, s: Session, run_id: int, running: bool = False) -> db.Run:
+        run = s.get(db.Run, run_id)
+        if run is None:
+            raise UnknownRunError(f"no run with id {run_id}")
+        if running and run.status != db.RunStatus.RUNNING:
+            raise StoreError(f"run {run_id} is {run.status.value}; only a running run takes new records")
+        return run
+
+    @staticmethod
+    def _params(s: Session, run_ids: list[int]) -> dict[int, dict[str, Any]]:
+        out: dict[int, dict[str, Any]] = {}
+        if not run_ids:
+            return out
+        for rid, key, value in s.execute(
+            select(db.Param.run_id, db.Param.key, db.Param.value).where(db.Param.run_id.in_(run_ids))
+        ):
+            out.setdefault(rid, {})[key] = json.loads(value)
+        return out
+
+    def _info(
+        self,
+        s: Session,
+        run: db.Run,
+        params: dict[str, Any] | None = None,
+        names: dict[int, str] | None = None,
+    ) -> RunInfo:
+        if params is None:
+            params = self._params(s, [run.id]).get(run.id, {})
+        name = names[run.experiment_id] if names else run.experiment.name
+        return RunInfo(
+            id=run.id,
+            experiment=name,
+            kind=run.kind,
+            status=run.status,
+            session=run.session,
+            seed=run.seed,
+            code_version=run.code_version,
+            created_at=run.created_at,
+            started_at=run.started_at,
+            ended_at=run.ended_at,
+            params=params,
+            error=run.error,
+        )
