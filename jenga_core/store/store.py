@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import datetime as dt
 import gc
+import hashlib
 import json
 import math
 import os
 import socket
 import threading
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -343,6 +344,62 @@ class TrialStore:
                 .order_by(db.Metric.id)
             ).all()
             return [(int(step), float(value)) for step, value in rows]
+
+    def add_model_artifact(self, run_id: int, kind: str, path: Path, trained_on: Mapping[str, Any]) -> int:
+        """Record a trained model's file with its SHA-256 and what it was trained on
+        (e.g. ``{"runs": [3, 4], "samples": 1800}``)."""
+        if not path.is_file():
+            raise StoreError(f"model artifact {path} is not a file")
+        digest = hashlib.sha256()
+        with path.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(chunk)
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            row = db.ModelArtifact(
+                run_id=run_id, kind=kind, path=str(path), sha256=digest.hexdigest(), trained_on=dict(trained_on)
+            )
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def model_artifacts(self, run_id: int) -> list[db.ModelArtifact]:
+        with Session(self.engine, expire_on_commit=False) as s:
+            self._require_run(s, run_id)
+            return list(s.scalars(select(db.ModelArtifact).where(db.ModelArtifact.run_id == run_id)))
+
+    def add_game(self, run_id: int, tower_id: int | None, consecutive_extractions: int, termination: str | None) -> int:
+        if consecutive_extractions < 0:
+            raise StoreError(f"consecutive extractions cannot be negative, got {consecutive_extractions}")
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            row = db.Game(
+                run_id=run_id,
+                tower_id=tower_id,
+                consecutive_extractions=consecutive_extractions,
+                termination=termination,
+            )
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def add_belief(
+        self, run_id: int, concepts: Sequence[str], probabilities: np.ndarray, sample_id: int | None = None
+    ) -> int:
+        """A belief over named concepts at one sample; probabilities must sum to one."""
+        p = np.asarray(probabilities, dtype=_F8)
+        if p.shape != (len(concepts),) or not np.all(np.isfinite(p)) or np.any(p < 0) or abs(p.sum() - 1) > 1e-6:
+            raise StoreError(
+                f"belief over {list(concepts)} must be {len(concepts)} probabilities summing to 1, got {p}"
+            )
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            row = db.Belief(
+                run_id=run_id, sample_id=sample_id, concepts={"names": list(concepts)}, probabilities=p.tobytes()
+            )
+            s.add(row)
+            s.flush()
+            return row.id
 
     # -- reading ------------------------------------------------------------------------
     def get_run(self, run_id: int) -> RunInfo:

@@ -1,10 +1,12 @@
 from __future__ import annotations
 
+import hashlib
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -147,6 +149,48 @@ def test_extractions_are_recorded(store: TrialStore) -> None:
     push = store.append_push(run, tower, 0, make_push(np.random.default_rng(3)))
     rec = ExtractionRecord(2, 1, ExtractionEnd.PLACED, (18, 0), 0.0002, 0.0004)
     assert store.append_extraction(run, tower, push, rec) > 0
+
+
+def test_models_games_and_beliefs_are_recorded(store: TrialStore, tmp_path: Path) -> None:
+    run = store.open_run(db.RunKind.TRAINING, {})
+    weights = tmp_path / "bnn.npz"
+    weights.write_bytes(b"weights")
+    store.add_model_artifact(run, "bnn", weights, {"runs": [1, 2], "samples": 90})
+    (artifact,) = store.model_artifacts(run)
+    assert artifact.sha256 == hashlib.sha256(b"weights").hexdigest()
+    assert artifact.trained_on == {"runs": [1, 2], "samples": 90}
+    with pytest.raises(StoreError, match="not a file"):
+        store.add_model_artifact(run, "bnn", tmp_path / "missing.npz", {})
+    assert store.add_game(run, None, 12, "tower_toppled") > 0
+    with pytest.raises(StoreError, match="negative"):
+        store.add_game(run, None, -1, None)
+    store.add_belief(run, ["no block", "no move", "easy", "hard"], np.array([0.1, 0.2, 0.3, 0.4]))
+    with pytest.raises(StoreError, match="summing to 1"):
+        store.add_belief(run, ["a", "b"], np.array([0.5, 0.6]))
+
+
+def test_two_writers_at_once_never_see_a_locked_database(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'lab.db'}"
+    stores = [TrialStore.open(url), TrialStore.open(url)]
+    runs = [s.open_run(db.RunKind.EXPLORATION, {"writer": i}) for i, s in enumerate(stores)]
+    towers = [s.add_tower(r, TowerSpec.sample(0)) for s, r in zip(stores, runs, strict=True)]
+    errors: list[BaseException] = []
+
+    def write(i: int) -> None:
+        rng = np.random.default_rng(i)
+        try:
+            for k in range(40):
+                stores[i].append_push(runs[i], towers[i], k, make_push(rng, 45))
+        except BaseException as exc:  # collected and re-raised below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=write, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors
+    assert [len(stores[0].run_samples(r)) for r in runs] == [40 * 45, 40 * 45]
 
 
 CHILD = textwrap.dedent(
