@@ -1,0 +1,40 @@
+"""The README's code runs as written."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jenga_core.sim.blocks import TowerSpec
+from jenga_core.store import schema as db
+from jenga_core.store.store import TrialStore
+from tests.jenga_core.store.test_store import make_push
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_the_readme_has_python_to_run() -> None:
+    assert python_blocks()
+
+
+@pytest.mark.parametrize("code", python_blocks())
+def test_readme_python_runs(code: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    store = TrialStore.open("sqlite:///data/jenga.db")
+    run = store.open_run(db.RunKind.EXPLORATION, {})
+    tower = store.add_tower(run, TowerSpec.sample(0))
+    store.append_push(run, tower, 0, make_push(np.random.default_rng(0), 6))
+    store.close_run(run, db.RunStatus.FINISHED)
+    namespace: dict[str, object] = {}
+    exec(compile(code, str(README), "exec"), namespace)
+    assert os.path.exists("run.parquet")
+    samples = namespace["samples"]
+    assert len(samples) == 6  # type: ignore[arg-type]
