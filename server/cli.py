@@ -119,7 +119,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     params = {"command": "explore", "towers": args.towers, "tower_seeds": seeds, "config": asdict(config)}
     run_id = store.open_run(RunKind.EXPLORATION, params, seed=args.seed, code_version=code_version())
     print(f"run {run_id}: exploring {args.towers} tower(s) from seed {args.seed}", file=sys.stderr)
-    playable = len(config_playable(config))
+    playable = 3 * (config.tower.layers - config.tower.untouchable_top_layers)
     bar = _progress(args.towers * playable, "exploring", "push")
 
     class Listener(StoreRecorder):
@@ -253,12 +253,6 @@ def cmd_db_upgrade(args: argparse.Namespace) -> int:
     else:
         print(f"{url}: schema {before or '(new)'} -> {doc['to']}")
     return 0
-
-
-def config_playable(config: Any) -> list[Any]:
-    from jenga_core.sim.blocks import TowerSpec
-
-    return TowerSpec.sample(0, config.tower).playable_blocks()
 
 
 # -- tower stats -------------------------------------------------------------------------

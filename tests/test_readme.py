@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jenga_core.bench.store import synthetic_push as make_push
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
-from tests.jenga_core.store.test_store import make_push
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

@@ -39,7 +39,8 @@ class StoreBench:
     list_ms_p95: float
 
 
-def _push(rng: np.random.Generator, n: int) -> PushRecord:
+def synthetic_push(rng: np.random.Generator, n: int = SAMPLES_PER_PUSH, layer: int = 0) -> PushRecord:
+    """A push record of ``n`` samples of random numbers, for benchmarks and tests of storage."""
     samples = tuple(
         Sample(
             step=k,
@@ -53,7 +54,7 @@ def _push(rng: np.random.Generator, n: int) -> PushRecord:
         )
         for k in range(n)
     )
-    return PushRecord(0, 1, PushEnd.MAX_DISTANCE, samples, 0.03, 0.2, 0.0001)
+    return PushRecord(layer, 1, PushEnd.MAX_DISTANCE, samples, 0.03, 0.2, 0.0001)
 
 
 def bench_store(
@@ -71,7 +72,7 @@ def bench_store(
         insert_s = 0.0
         written = 0
         for i in range(-(-samples // SAMPLES_PER_PUSH)):
-            record = _push(rng, SAMPLES_PER_PUSH)  # made as exploration makes them, one at a time
+            record = synthetic_push(rng)  # made as exploration makes them, one at a time
             t0 = time.perf_counter()
             store.append_push(run_id, tower_id, i, record)
             insert_s += time.perf_counter() - t0

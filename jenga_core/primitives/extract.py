@@ -138,7 +138,7 @@ def _extract_place(
     def fail(end: ExtractionEnd) -> ExtractionRecord:
         sim.data.eq_active[eq] = 0
         sim.data.mocap_pos[0] = sim.finger.park
-        with sim.robot_in_contact():
+        with sim.in_motion():
             sim.step_for(config.settle_time)
         return ExtractionRecord(
             block.layer, int(block.position), end, None, sim.tower_perturbation(exclude=block), float("nan")
@@ -149,7 +149,7 @@ def _extract_place(
     need = clear_at - float(pose.position @ axis)
     n_pull = max(1, round(max(need, 0.0) / config.pull_speed / dt))
     start = pose.position.copy()
-    with sim.robot_in_contact():
+    with sim.in_motion():
         for k in range(1, n_pull + 1):
             sim.data.mocap_pos[0] = start + axis * need * k / n_pull
             sim.step()
@@ -166,7 +166,7 @@ def _extract_place(
     sim.data.mocap_pos[0] = above
     sim.data.mocap_quat[0] = quat
     n_lower = max(1, round(config.lower_height / config.lower_speed / dt))
-    with sim.robot_in_contact():
+    with sim.in_motion():
         for k in range(1, n_lower + 1):
             sim.data.mocap_pos[0] = above - np.array([0.0, 0.0, config.lower_height * k / n_lower])
             sim.step()

@@ -159,7 +159,7 @@ def push(
     if not 0 <= block.layer < sim.spec.layers:
         raise ValueError(f"no block {block} in a tower of {sim.spec.layers} layers")
     wall0 = time.perf_counter()
-    with sim.robot_in_contact():
+    with sim.in_motion():
         record = _push(
             sim,
             block,

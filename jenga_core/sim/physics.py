@@ -29,11 +29,12 @@ class PhysicsConfig:
     friction lets a standing tower creep by up to 0.7 mm in 10 s; 5 iterations at a 1e-6
     tolerance still left one tower in 20 creeping 0.33 mm (a block on a 0.2 mm slope)."""
     noslip_tolerance: float = 1e-10
-    contact_noslip_iterations: int = 0
-    """Noslip iterations while the robot touches the tower (pushes, grasps). Noslip costs
-    about 40% of a step once the probe is in contact; its job, stopping a tower left alone
-    from creeping over seconds, is not what decides a push, and creep over a 1 to 2 s push
-    is hundredths of a millimetre. Set it equal to ``noslip_iterations`` for one setting."""
+    motion_noslip_iterations: int = 0
+    """Noslip iterations while the tower is acted on or settling (pushes, grasps, the settle
+    after construction or a placement: ``TowerSim.in_motion``). Noslip costs about 40% of a
+    step once things move; its job, stopping a tower left alone from creeping over seconds,
+    is not what decides a push, and creep over a 1 to 2 s push is hundredths of a
+    millimetre. Set it equal to ``noslip_iterations`` for one setting throughout."""
     condim: int = 3
     iterations: int = 100
     tolerance: float = 1e-8

@@ -289,7 +289,8 @@ class TowerSim:
         self.collision_repairs = 0
         """How many steps met a bogus deep contact and were repaired (see :meth:`step`)."""
         self.teleport_finger(np.asarray(self.finger.park))
-        self.step_for(settle_time)
+        with self.in_motion():
+            self.step_for(settle_time)
         self.ref_pos = self.data.xpos[self._bodies].copy()
         self.ref_quat = self.data.xquat[self._bodies].copy()
 
@@ -342,10 +343,12 @@ class TowerSim:
             self.step(n)
 
     @contextmanager
-    def robot_in_contact(self) -> Iterator[None]:
-        """Within this block the robot is touching the tower: the solver uses
-        ``physics.contact_noslip_iterations`` instead of ``physics.noslip_iterations``."""
-        self.model.opt.noslip_iterations = self.physics.contact_noslip_iterations
+    def in_motion(self) -> Iterator[None]:
+        """Within this block the tower is being acted on or is settling (a push, a grasp, the
+        settle after construction or after a placement): the solver uses
+        ``physics.motion_noslip_iterations`` instead of ``physics.noslip_iterations``, the
+        setting for a tower left alone."""
+        self.model.opt.noslip_iterations = self.physics.motion_noslip_iterations
         try:
             yield
         finally:

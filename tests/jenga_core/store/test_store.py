@@ -14,28 +14,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord, PushEnd, PushRecord, Sample
+from jenga_core.bench.store import synthetic_push as make_push
+from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.engine import current_revision, head_revision
 from jenga_core.store.store import StoreError, TrialStore, UnknownRunError
-
-
-def make_push(rng: np.random.Generator, n: int = 5, layer: int = 2) -> PushRecord:
-    samples = tuple(
-        Sample(
-            step=k,
-            state=rng.normal(size=9),
-            action=rng.normal(size=3),
-            next_state=rng.normal(size=9),
-            block_pose=rng.normal(size=4),
-            finger_position=rng.normal(size=3),
-            wrist_force=rng.normal(size=3),
-            time=0.01 * k,
-        )
-        for k in range(n)
-    )
-    return PushRecord(layer, 1, PushEnd.MAX_DISTANCE, samples, 0.03, 0.2, 0.0001)
 
 
 @pytest.fixture
@@ -199,7 +183,7 @@ CHILD = textwrap.dedent(
     from jenga_core.store.store import TrialStore
     from jenga_core.store import schema as db
     from jenga_core.sim.blocks import TowerSpec
-    from tests.jenga_core.store.test_store import make_push
+    from jenga_core.bench.store import synthetic_push as make_push
     store = TrialStore.open(sys.argv[1])
     run = store.open_run(db.RunKind.EXPLORATION, {"child": True})
     tower = store.add_tower(run, TowerSpec.sample(0))
