@@ -121,3 +121,15 @@ def test_tower_stats_json_reports_per_tower_and_overall(tmp_path: Path) -> None:
     assert overall["movable_fraction"] == towers[0]["movable_fraction"]
     assert 0.2 < float(overall["movable_fraction"]) < 0.7
     assert float(overall["drift_max_mm"]) < 0.2
+
+
+def test_bench_store_prints_its_figures(tmp_path: Path) -> None:
+    proc = run_jenga(["bench", "store", "--samples", "900", "--runs", "200", "--json"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    assert doc["samples"] == 900
+    assert doc["read_samples"] == 900
+    assert doc["runs"] == 201
+    for key in ("insert_samples_per_second", "read_seconds", "list_ms_median", "list_ms_p95"):
+        assert float(str(doc[key])) > 0
+    assert list(tmp_path.iterdir()) == [], "the benchmark cleans up its database"
