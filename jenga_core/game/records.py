@@ -2,8 +2,8 @@
 
 A run file is gzip-compressed JSON (``.json.gz``): the tower spec (seed and every block's
 dimensions, enough to rebuild it exactly), every push with its samples as arrays, every
-extraction, and the run's summary. The trial database (a later step) supersedes the files;
-the records stay the in-memory types.
+extraction, and the run's summary. The trial database (``jenga_core.store``) is where runs
+are kept; a run file is an optional, self-contained copy (``jenga explore --out``).
 """
 
 from __future__ import annotations
