@@ -41,8 +41,6 @@ class PhysicsConfig:
     ls_iterations: int = 50
     ccd_iterations: int = 35
     ccd_tolerance: float = 1e-6
-    native_ccd: bool = True
-    multi_ccd: bool = True
     max_penetration: float = 0.003
     """A contact deeper than this (metres) is a narrow-phase failure, not physics: once in
     some hundreds of simulated seconds, convex mesh-mesh collision between two resting blocks

@@ -114,10 +114,6 @@ def _set_options(m: mujoco.MjSpec, physics: PhysicsConfig) -> None:
     opt.ls_tolerance = physics.ls_tolerance
     opt.ccd_iterations = physics.ccd_iterations
     opt.ccd_tolerance = physics.ccd_tolerance
-    if not physics.native_ccd:
-        opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_NATIVECCD
-    if not physics.multi_ccd:
-        opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_MULTICCD
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
 
@@ -306,8 +302,8 @@ class TowerSim:
         Each step runs as ``mj_step1`` (positions, collision, constraints) and ``mj_step2``
         (forces, integration), the same computation as ``mj_step``. Between the two, a
         contact deeper than ``physics.max_penetration`` is taken for a narrow-phase failure:
-        the blocks it joins are moved by a micrometre (far below any tolerance of the tower)
-        and collision is run again, so that a bogus contact never reaches the solver.
+        one block of it is lifted by a micrometre (far below any tolerance of the tower) and
+        collision is run again, so that a bogus contact never reaches the solver.
         :attr:`collision_repairs` counts these repairs.
         """
         model, data = self.model, self.data

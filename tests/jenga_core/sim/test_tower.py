@@ -32,6 +32,25 @@ def test_left_alone_a_tower_stands_for_ten_seconds() -> None:
     assert measure_drift(sim, 10.0) < 0.0002
 
 
+def test_a_contact_deeper_than_physics_allows_is_caught_before_the_solver(tower: SettledTower) -> None:
+    """The guard against narrow-phase failures: a contact deeper than ``max_penetration``
+    makes the step lift one block of it by micrometres and collide again, and is counted.
+    (Here the overlap is real, so it stays; a bogus one vanishes on the second collision.)"""
+    sim = tower.fresh()
+    block = BlockId(16, Position.LEFT)
+    pose = sim.block_pose(block)
+    sim.teleport_block(block, pose.position - np.array([0.0, 0.0, 0.005]), pose.quaternion)
+    repairs = sim.collision_repairs
+    sim.step()
+    # A real 5 mm overlap survives every micrometre lift: all three tries are made and counted.
+    assert sim.collision_repairs == repairs + 3
+    # A tower at rest never trips the guard.
+    calm = tower.fresh()
+    repairs = calm.collision_repairs
+    calm.step(200)
+    assert calm.collision_repairs == repairs
+
+
 def test_loose_blocks_come_from_geometry_and_load(tower: SettledTower) -> None:
     """Where the geometry says a block should be free, the contact solver finds no load."""
     clearance = tower.sim.spec.support_clearance()
