@@ -35,8 +35,9 @@ class PushConfig:
     force_limit: float = 1.2
     """In-plane force (N) at which the robot retracts by itself: above the first-contact
     impact peak, below the force that breaks a stuck block free."""
-    standoff: float = 0.001
-    """Gap between fingertip and block face at the pre-contact pose, metres."""
+    standoff: float = 0.004
+    """Gap between fingertip and block face at the pre-contact pose, metres: a push begins
+    with a few samples out of contact (the paper's "no block" phase)."""
     max_heading: float = 0.35
     """Largest heading |phi| accepted, radians."""
     max_lateral_rate: float = 0.001
@@ -89,7 +90,8 @@ class ConstantPush:
 
 
 class PushFrame:
-    """The push frame: origin at the block's centre at the start, x along the push, z up."""
+    """The push frame: origin under the block's centre at the start, on the table top
+    (z = 0), x along the push, z up. A block's ``q_z`` is so its height above the table."""
 
     def __init__(self, origin: np.ndarray, yaw: float) -> None:
         self.origin = origin.copy()
@@ -129,9 +131,9 @@ def pre_contact(sim: TowerSim, block: BlockId, w: float, config: PushConfig) -> 
     """The push frame and the fingertip's pre-contact position (world, (3,)) for a push at
     contact location ``w`` (metres across the face) on the block's negative end face."""
     pose = sim.block_pose(block)
-    frame = PushFrame(pose.position, pose.yaw)
+    frame = PushFrame(np.array([pose.position[0], pose.position[1], 0.0]), pose.yaw)
     half = sim.spec.block(block).length / 2
-    local = np.array([-(half + sim.finger.radius + config.standoff), w, 0.0])
+    local = np.array([-(half + sim.finger.radius + config.standoff), w, pose.position[2]])
     return frame, frame.to_world(local)
 
 

@@ -10,8 +10,9 @@ Vectors follow the paper's notation (Materials and Methods, "Notation"):
 - action ``a_t = (phi, w, v)`` (:data:`ACTION_FIELDS`): push heading against the push axis
   (radians), contact location across the face (metres, block frame), retract flag.
 
-The push frame is fixed at the start of a push: origin at the block's centre, x along the
-block's long axis in the direction of the push, z up. SI units throughout.
+The push frame is fixed at the start of a push: origin under the block's centre on the table
+top, x along the block's long axis in the direction of the push, z up (so ``q_z`` is the
+block's height above the table). SI units throughout.
 """
 
 from __future__ import annotations

@@ -35,9 +35,13 @@ class FingerConfig:
     """The fingertip probe: a sphere on three slide joints under position servos."""
 
     radius: float = 0.004
-    mass: float = 0.05
-    kp: float = 2000.0
-    """Servo stiffness, N/m, in the plane."""
+    mass: float = 0.005
+    """Mass beyond the wrist sensor, kg (a small printed fingertip): the sensor reads its
+    inertia too, about 0.01 N in free motion at this mass (0.1 N at 50 g)."""
+    kp: float = 600.0
+    """Servo stiffness, N/m, in the plane: the wrist's compliance. Against a stuck block the
+    force climbs 0.6 N per mm of travel, so it reaches the push's force limit over two to three
+    1 mm samples (as the paper's robot saw), not within one."""
     kp_vertical: float = 5000.0
     damping_ratio: float = 1.0
     park: tuple[float, float, float] = (0.0, -0.25, 0.05)

@@ -25,9 +25,10 @@ def test_a_loose_block_follows_the_finger_with_low_force(tower: SettledTower) ->
     forces = np.hypot(record.states()[:, 4], record.states()[:, 5])
     assert record.max_force < 0.5
     assert np.median(forces[3:]) < 0.25
-    # The block keeps up with the finger: within a few millimetres of the finger's travel.
+    # Once touched, the block keeps up with the finger: the finger's travel exceeds the block's
+    # displacement by the standoff it crossed before contact and at most a few millimetres more.
     finger_travel = record.next_states()[-1, 7] - record.states()[0, 7]
-    assert finger_travel - record.displacement < 0.003
+    assert finger_travel - record.displacement < PushConfig().standoff + 0.003
     assert sim.tower_perturbation(exclude=block) < 0.0005
 
 
