@@ -52,6 +52,8 @@ class StepKind(enum.StrEnum):
     PUSH = "push"
     GAME = "game"
     EPOCH = "epoch"
+    ITERATION = "iteration"
+    """An optimiser's iteration (ADVI)."""
 
 
 def _enum(cls: type[enum.Enum]) -> Enum:

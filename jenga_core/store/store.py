@@ -486,6 +486,31 @@ class TrialStore:
             **vectors,
         )
 
+    def sample_ids(self, push_id: int) -> list[int]:
+        """The ids of a push's samples, in step order."""
+        with Session(self.engine) as s:
+            return [
+                int(i)
+                for i in s.scalars(select(db.Sample.id).where(db.Sample.push_id == push_id).order_by(db.Sample.step))
+            ]
+
+    def push_blocks(self, push_ids: Iterable[int]) -> dict[int, tuple[int, int, str]]:
+        """The pushed block and ending of each push: ``{push_id: (layer, position, end)}``."""
+        ids = [int(p) for p in push_ids]
+        out: dict[int, tuple[int, int, str]] = {}
+        with Session(self.engine) as s:
+            for start in range(0, len(ids), 500):
+                rows = s.execute(
+                    select(db.Push.id, db.Push.layer, db.Push.position, db.Push.end).where(
+                        db.Push.id.in_(ids[start : start + 500])
+                    )
+                )
+                out.update({int(r[0]): (int(r[1]), int(r[2]), str(r[3])) for r in rows})
+        missing = sorted(set(ids) - set(out))
+        if missing:
+            raise UnknownRunError(f"no pushes with ids {missing[:5]}")
+        return out
+
     def training_set(self, run_ids: Iterable[int] | None = None) -> SampleArrays:
         """Samples of many exploration runs: the given ones, or every finished exploration."""
         if run_ids is None:

@@ -1,0 +1,1 @@
+"""Concepts learned from exploration: features, the Dirichlet-process mixture, naming, checks."""

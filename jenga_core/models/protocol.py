@@ -1,0 +1,76 @@
+"""The one interface every dynamics model of this lab implements.
+
+A dynamics model predicts the distribution of the next state ``s_{t+1}`` (9 numbers,
+:data:`jenga_core.primitives.records.STATE_FIELDS`, push frame, SI units) from the state
+``s_t`` (9,), the action ``a_t`` (3,) and, for models of the hierarchy (HMA), the concept
+``c_t`` (a :class:`~jenga_core.concepts.concept.Concept` code). Models that do not use
+concepts (the baselines) ignore the argument. Every model passes
+:func:`jenga_core.testing.check_dynamics_model`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol, Self, runtime_checkable
+
+import numpy as np
+
+from jenga_core.models.transitions import TransitionSet
+
+
+@dataclass(frozen=True)
+class StatePrediction:
+    """A Gaussian predictive distribution over ``s_{t+1}``, independent per component.
+
+    ``mean`` and ``std`` have shape (n, 9) (STATE_FIELDS order, SI units); ``std`` includes
+    the model's uncertainty about itself and the noise of the transition.
+    """
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    def log_likelihood(self, observed: np.ndarray, extra_var: np.ndarray | float = 0.0) -> np.ndarray:
+        """Log density of ``observed`` (n, 9) per row, (n,); ``extra_var`` (9,) or scalar is added
+        to the predictive variance (observation noise)."""
+        var = self.std**2 + extra_var
+        r = observed - self.mean
+        return np.asarray(-0.5 * np.sum(r * r / var + np.log(2.0 * np.pi * var), axis=-1))
+
+
+@runtime_checkable
+class DynamicsModel(Protocol):
+    """Predicts ``s_{t+1}`` from ``(s_t, a_t[, c_t])``: fit, predict, sample, save, load."""
+
+    uses_concepts: bool
+    """Whether predictions depend on the concept argument."""
+
+    def fit(self, data: TransitionSet) -> None:
+        """Learn from transitions (``data.concepts`` must be labelled if ``uses_concepts``).
+        Deterministic for a given config seed and data."""
+        ...
+
+    def predict(self, states: np.ndarray, actions: np.ndarray, concepts: np.ndarray | None = None) -> StatePrediction:
+        """The predictive distribution for each row: ``states`` (n, 9), ``actions`` (n, 3),
+        ``concepts`` (n,) integer Concept codes (required if ``uses_concepts``)."""
+        ...
+
+    def sample(
+        self,
+        states: np.ndarray,
+        actions: np.ndarray,
+        concepts: np.ndarray | None,
+        rng: np.random.Generator,
+        n_samples: int = 1,
+    ) -> np.ndarray:
+        """Draws of ``s_{t+1}`` from the predictive distribution, shape (n_samples, n, 9)."""
+        ...
+
+    def save(self, path: Path) -> None:
+        """Write the fitted model to one file (no pickle)."""
+        ...
+
+    @classmethod
+    def load(cls, path: Path) -> Self:
+        """Read a model written by :meth:`save`; raises ValueError on a corrupt or foreign file."""
+        ...
