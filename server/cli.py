@@ -407,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_store_commands(sub)
     _add_sim_commands(sub)
+    from server.learning_cli import add_commands
+
+    add_commands(sub)
     return parser
 
 
@@ -464,6 +467,9 @@ def _add_sim_commands(sub: Any) -> None:
     p.add_argument("--runs", type=_positive_int, default=10_000)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_store)
+    from server.learning_cli import add_bench_commands
+
+    add_bench_commands(bench)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -24,6 +24,8 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default=Path("data"))
     mujoco_gl: str = Field(default="egl", pattern="^(egl|osmesa|glfw)$")
     database_url: str | None = None
+    shipped_model: Path = Field(default=Path(__file__).resolve().parent.parent / "data" / "models" / "hma-default")
+    """``JENGA_SHIPPED_MODEL``: the small trained HMA model the lab ships (``--model shipped``)."""
 
     @property
     def database(self) -> str:

@@ -15,6 +15,7 @@ import numpy as np
 
 from jenga_core.game.exploration import MOVABLE_DISPLACEMENT
 from jenga_core.primitives.push import ConstantPush, PushConfig, push
+from jenga_core.primitives.records import PushEnd, PushRecord
 from jenga_core.sim.blocks import BlockId, TowerConfig, TowerSpec
 from jenga_core.sim.physics import PhysicsConfig
 from jenga_core.sim.tower import TowerSim
@@ -127,3 +128,25 @@ def break_free_force(
     cfg = push_config or replace(PushConfig(), force_limit=8.0)
     record = push(sim, block, ConstantPush(), cfg, goal_displacement=travel)
     return record.max_force
+
+
+def example_pushes(seed: int, config: ProbeConfig | None = None) -> tuple[PushRecord, PushRecord]:
+    """A stuck push and an easy one on the settled tower of ``seed``: straight pushes at the
+    middle of the face of the playable blocks in order (the tower restored between them) until
+    one stops at the force limit without moving and one slides 15 mm (the paper's Fig. 5 cases)."""
+    config = config or ProbeConfig()
+    spec = TowerSpec.sample(seed, config.tower)
+    sim = TowerSim(spec, config.physics, settle_time=config.settle_time)
+    rest = sim.snapshot()
+    stuck: PushRecord | None = None
+    easy: PushRecord | None = None
+    for block in spec.playable_blocks():
+        sim.restore(rest)
+        record = push(sim, block, ConstantPush(), config.push, goal_displacement=config.movable_displacement)
+        if stuck is None and record.end == PushEnd.FORCE_LIMIT and record.displacement < 0.001:
+            stuck = record
+        elif easy is None and record.end == PushEnd.GOAL and record.max_force < 0.5:
+            easy = record
+        if stuck is not None and easy is not None:
+            return stuck, easy
+    raise ValueError(f"tower {seed} has no stuck or no easy block")

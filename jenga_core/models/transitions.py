@@ -15,7 +15,7 @@ import numpy as np
 
 from jenga_core.concepts.clustering import ConceptSet
 from jenga_core.concepts.features import concept_features
-from jenga_core.primitives.records import ACTION_DIM, STATE_DIM
+from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, PushRecord
 from jenga_core.store.store import TrialStore
 
 UNLABELLED = -1
@@ -90,6 +90,22 @@ class TransitionSet:
             layer=col(layer, 0),
             position=col(position, 1),
             concepts=col(concepts, UNLABELLED),
+        )
+
+    @classmethod
+    def from_pushes(cls, records: Iterable[PushRecord]) -> TransitionSet:
+        """The samples of pushes in memory (push ids 0, 1, ... in order)."""
+        rows = [(k, r, s) for k, r in enumerate(records) for s in r.samples]
+        if not rows:
+            raise ValueError("the pushes have no samples")
+        return cls.from_arrays(
+            np.array([s.state for _, _, s in rows]),
+            np.array([s.action for _, _, s in rows]),
+            np.array([s.next_state for _, _, s in rows]),
+            push=np.array([k for k, _, _ in rows]),
+            step=np.array([s.step for _, _, s in rows]),
+            layer=np.array([r.layer for _, r, _ in rows]),
+            position=np.array([r.position for _, r, _ in rows]),
         )
 
     @classmethod

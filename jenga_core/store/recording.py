@@ -1,7 +1,10 @@
-"""Recording an exploration into the store as it happens: one transaction per push."""
+"""Recording explorations and games into the store as they happen: one transaction per push."""
 
 from __future__ import annotations
 
+import numpy as np
+
+from jenga_core.game.play import GameRecord
 from jenga_core.game.records import TowerRun
 from jenga_core.primitives.records import ExtractionRecord, PushRecord
 from jenga_core.sim.blocks import TowerSpec
@@ -17,9 +20,9 @@ class StoreRecorder:
         self.run_id = run_id
         self.tower_id: int | None = None
         self._ordinal = 0
-        self._last_push: int | None = None
+        self.last_push: int | None = None
 
-    def _tower(self) -> int:
+    def current_tower(self) -> int:
         if self.tower_id is None:
             raise RuntimeError("a push was recorded before its tower")
         return self.tower_id
@@ -27,14 +30,44 @@ class StoreRecorder:
     def tower_started(self, spec: TowerSpec) -> None:
         self.tower_id = self.store.add_tower(self.run_id, spec)
         self._ordinal = 0
-        self._last_push = None
+        self.last_push = None
 
     def pushed(self, record: PushRecord) -> None:
-        self._last_push = self.store.append_push(self.run_id, self._tower(), self._ordinal, record)
+        self.last_push = self.store.append_push(self.run_id, self.current_tower(), self._ordinal, record)
         self._ordinal += 1
 
     def extracted(self, record: ExtractionRecord) -> None:
-        self.store.append_extraction(self.run_id, self._tower(), self._last_push, record)
+        self.store.append_extraction(self.run_id, self.current_tower(), self.last_push, record)
 
     def tower_ended(self, run: TowerRun) -> None:
-        self.store.set_tower_termination(self._tower(), run.termination.value)
+        self.store.set_tower_termination(self.current_tower(), run.termination.value)
+
+
+class GameRecorder:
+    """A game listener that writes each game's tower, pushes (with samples), the belief over
+    concepts at every sample, extractions and the game's score to a :class:`TrialStore`."""
+
+    def __init__(self, store: TrialStore, run_id: int, concept_names: tuple[str, ...]) -> None:
+        self._towers = StoreRecorder(store, run_id)
+        self.store = store
+        self.run_id = run_id
+        self.concept_names = concept_names
+
+    def game_started(self, spec: TowerSpec) -> None:
+        self._towers.tower_started(spec)
+
+    def pushed(self, record: PushRecord, beliefs: np.ndarray | None) -> None:
+        self._towers.pushed(record)
+        push_id = self._towers.last_push
+        if beliefs is None or push_id is None or not len(record.samples):
+            return
+        for sample_id, probs in zip(self.store.sample_ids(push_id), beliefs, strict=False):
+            self.store.add_belief(self.run_id, self.concept_names, probs / probs.sum(), sample_id=sample_id)
+
+    def extracted(self, record: ExtractionRecord) -> None:
+        self._towers.extracted(record)
+
+    def game_ended(self, record: GameRecord) -> None:
+        tower_id = self._towers.current_tower()
+        self.store.set_tower_termination(tower_id, record.termination.value)
+        self.store.add_game(self.run_id, tower_id, record.score, record.termination.value)

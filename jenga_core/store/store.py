@@ -32,7 +32,9 @@ from jenga_core.primitives.records import (
     ACTION_FIELDS,
     STATE_DIM,
     STATE_FIELDS,
+    ExtractionEnd,
     ExtractionRecord,
+    PushEnd,
     PushRecord,
 )
 from jenga_core.sim.blocks import TowerSpec
@@ -58,6 +60,15 @@ class StoreError(ValueError):
 
 class UnknownRunError(StoreError, LookupError):
     pass
+
+
+@dataclass(frozen=True)
+class TowerOutcome:
+    """One tower of a run: its pushes and extractions in order (records without samples)."""
+
+    tower_id: int
+    pushes: tuple[PushRecord, ...]
+    extractions: tuple[ExtractionRecord, ...]
 
 
 @dataclass(frozen=True)
@@ -493,6 +504,44 @@ class TrialStore:
                 int(i)
                 for i in s.scalars(select(db.Sample.id).where(db.Sample.push_id == push_id).order_by(db.Sample.step))
             ]
+
+    def tower_outcomes(self, run_ids: int | Iterable[int]) -> list[TowerOutcome]:
+        """Every tower of the runs with its pushes and extractions in order (records without
+        their samples: ends, blocks, displacements, forces), for counting outcomes (Table 1)."""
+        ids = [int(run_ids)] if isinstance(run_ids, int) else [int(r) for r in run_ids]
+        out: list[TowerOutcome] = []
+        with Session(self.engine) as s:
+            for rid in ids:
+                self._require_run(s, rid)
+            towers = s.scalars(select(db.Tower.id).where(db.Tower.run_id.in_(ids)).order_by(db.Tower.id)).all()
+            for tower_id in towers:
+                pushes = s.scalars(select(db.Push).where(db.Push.tower_id == tower_id).order_by(db.Push.ordinal))
+                extractions = s.scalars(
+                    select(db.Extraction).where(db.Extraction.tower_id == tower_id).order_by(db.Extraction.id)
+                )
+                out.append(
+                    TowerOutcome(
+                        tower_id=int(tower_id),
+                        pushes=tuple(
+                            PushRecord(
+                                p.layer, p.position, PushEnd(p.end), (), p.displacement, p.max_force, p.perturbation
+                            )
+                            for p in pushes
+                        ),
+                        extractions=tuple(
+                            ExtractionRecord(
+                                e.layer,
+                                e.position,
+                                ExtractionEnd(e.end),
+                                None if e.slot_layer is None else (e.slot_layer, int(e.slot_position or 0)),
+                                e.perturbation,
+                                math.nan if e.placement_error is None else e.placement_error,
+                            )
+                            for e in extractions
+                        ),
+                    )
+                )
+        return out
 
     def push_blocks(self, push_ids: Iterable[int]) -> dict[int, tuple[int, int, str]]:
         """The pushed block and ending of each push: ``{push_id: (layer, position, end)}``."""

@@ -1,0 +1,1 @@
+"""Controllers of the push: the sampling MPC through a learned model, and the HMA controller."""

@@ -1,0 +1,155 @@
+"""The HMA push controller: inference over the block's concept, then MPC through the
+concept-conditioned model (Materials and Methods, "Probabilistic Inference and MPC Control").
+
+Every step the controller adds the newest observed transition to the push's
+:class:`~jenga_core.inference.belief.PushBuffer`, asks the :class:`ConceptInference` for the
+belief, and plans with :func:`jenga_core.control.mpc.plan` from the belief's state estimate:
+
+- every concept of probability at least ``min_belief`` is rolled out as a hypothesis of what
+  the block is, and a sequence's Q and R cost is the belief-weighted mean over the hypotheses
+  (the perturbation term dropped);
+  along each hypothesis the belief is carried by the same Gaussian likelihood as inference
+  (:func:`~jenga_core.control.mpc.rollout_concepts`);
+- the cost adds
+  ``no_move_weight`` times the predicted P(no move) after each rollout step, summed over the
+  horizon: actions that make the block look stuck are penalised;
+- it retracts (``v = 1``) once P(no move) has been above ``retract_threshold`` for
+  ``retract_consecutive`` consecutive steps, counted only after ``min_steps`` transitions.
+
+Observation noise: by default (``noise_rng=None``) the controller sees the states exactly, as
+the paper's simulated robot did. Given a generator it adds Gaussian noise with
+``InferenceConfig.observation_std()`` to every state it observes, while the simulation's
+physics keeps the ground truth, as the real robot's noisy sensing would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from jenga_core.concepts.concept import Concept
+from jenga_core.control.mpc import MPCConfig, Plan, plan
+from jenga_core.inference.belief import Belief, ConceptInference, PushBuffer
+from jenga_core.models.protocol import DynamicsModel
+from jenga_core.primitives.push import PushObservation, PushPolicy
+from jenga_core.primitives.records import PushRecord
+from jenga_core.sim.blocks import BlockId
+
+
+@dataclass(frozen=True)
+class HMAConfig:
+    """The HMA controller: its MPC (whose ``p_weight`` it ignores), the no-move cost and the
+    retraction rule."""
+
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    no_move_weight: float = 3.0
+    """Cost per unit of predicted P(no move) per look-ahead step (cost units of the MPC)."""
+    min_belief: float = 0.02
+    """Concepts less likely than this are not rolled out (the most likely one always is)."""
+    retract_threshold: float = 0.7
+    """Retract once P(no move) exceeds this..."""
+    retract_consecutive: int = 2
+    """...for this many consecutive steps..."""
+    min_steps: int = 3
+    """...counting only steps with at least this many observed transitions."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.retract_threshold < 1.0:
+            raise ValueError(f"HMAConfig.retract_threshold must be in (0, 1), got {self.retract_threshold}")
+        if self.retract_consecutive < 1:
+            raise ValueError("HMAConfig.retract_consecutive must be >= 1")
+
+
+class HMAController:
+    """The HMA controller: a :class:`PushPolicy` for one push at a time, and a game controller
+    (``begin_push`` / ``end_push``, :class:`jenga_core.game.play.GameController`).
+
+    ``beliefs`` holds the belief at each step of the current push (the first before any
+    transition); ``plans`` the MPC decision of each pushing step. Deterministic for a given
+    ``config.mpc.seed``, noise generator and sequence of calls.
+    """
+
+    def __init__(
+        self,
+        model: DynamicsModel,
+        inference: ConceptInference,
+        config: HMAConfig | None = None,
+        noise_rng: np.random.Generator | None = None,
+    ) -> None:
+        if not model.uses_concepts:
+            raise ValueError("the HMA controller needs a model that uses concepts")
+        self.model = model
+        self.inference = inference
+        self.config = config or HMAConfig()
+        self.noise_rng = noise_rng
+        self.rng = np.random.default_rng(self.config.mpc.seed)
+        self._obs_std = inference.config.observation_std()
+        self._obs_var = self._obs_std**2
+        self._reset()
+
+    def _reset(self) -> None:
+        self._buffer: PushBuffer | None = None
+        self._previous = np.array([0.0, self.config.mpc.start_contact])
+        self._last_action = np.array([0.0, self.config.mpc.start_contact, 0.0])
+        self._above = 0
+        self.beliefs: list[Belief] = []
+        self.plans: list[Plan] = []
+        self.retracted = False
+
+    # -- PushPolicy --------------------------------------------------------------------
+    def start(self, block: BlockId) -> float:
+        self._reset()
+        return self.config.mpc.start_contact
+
+    def observe(self, state: np.ndarray) -> np.ndarray:
+        """What the controller sees of a true state (9,): itself, or with sensor noise."""
+        s = np.asarray(state, dtype=float)
+        if self.noise_rng is None:
+            return s.copy()
+        return s + self.noise_rng.normal(0.0, 1.0, s.shape) * self._obs_std
+
+    def act(self, obs: PushObservation) -> np.ndarray:
+        y = self.observe(obs.state)
+        if self._buffer is None:
+            self._buffer = PushBuffer(y)
+        else:
+            self._buffer.append(self._last_action, y)
+        belief = self.inference.posterior(self._buffer)
+        self.beliefs.append(belief)
+        cfg = self.config
+        if len(self._buffer) >= cfg.min_steps and belief.prob(Concept.NO_MOVE) > cfg.retract_threshold:
+            self._above += 1
+        else:
+            self._above = 0
+        if self._above >= cfg.retract_consecutive:
+            self.retracted = True
+            return np.array([self._previous[0], self._previous[1], 1.0])
+        p = plan(
+            self.model,
+            belief.state_mean,
+            self._previous,
+            cfg.mpc,
+            self.rng,
+            probs=belief.probs,
+            observation_var=self._obs_var,
+            no_move_weight=cfg.no_move_weight,
+            p_weight=0.0,
+            min_prob=cfg.min_belief,
+        )
+        self.plans.append(p)
+        self._previous = p.action[:2].copy()
+        self._last_action = p.action.copy()
+        return p.action
+
+    # -- beliefs -----------------------------------------------------------------------
+    def belief_trace(self) -> np.ndarray:
+        """P(concept) at each step of the current push, (steps, 4) in Concept order."""
+        return np.array([b.probs for b in self.beliefs]).reshape(-1, len(Concept))
+
+    # -- GameController ----------------------------------------------------------------
+    def begin_push(self, block: BlockId) -> PushPolicy:
+        return self
+
+    def end_push(self, record: PushRecord) -> np.ndarray | None:
+        return self.belief_trace()

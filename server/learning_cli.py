@@ -1,0 +1,471 @@
+"""The ``jenga`` commands of the learning side: concepts, train, play, and their benchmarks.
+
+Thin adapters over :mod:`jenga_core`: they read settings, open the trial database, record the
+run, call the library and print figures (one JSON object with ``--json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from server.cli import _emit_json, _map_parallel, _positive_int, _prepare_gl, _progress, code_version, open_store
+from server.settings import get_settings
+
+PLAY_SEED = 1000
+"""Default seed of the test towers of ``jenga play``: apart from exploration's seeds (0, 1, ...)."""
+
+
+def _transitions(store: Any, runs: list[int] | None, samples: int | None) -> tuple[Any, list[int]]:
+    from jenga_core.models.transitions import TransitionSet
+    from jenga_core.store.schema import RunKind, RunStatus
+
+    if not runs:
+        runs = [r.id for r in store.list_runs(kind=RunKind.EXPLORATION, status=RunStatus.FINISHED, limit=10_000)]
+        runs.sort()
+    if not runs:
+        raise SystemExit("jenga: no finished exploration run in the trial database: run `jenga explore` first")
+    data = TransitionSet.from_store(store, runs)
+    if samples is not None:
+        if samples > len(data):
+            raise SystemExit(f"jenga: --samples {samples} asked for, the runs {runs} have only {len(data)}")
+        data = data.take_first(samples)
+    return data, runs
+
+
+def _ci95(values: list[float]) -> tuple[float, float, float]:
+    """Mean and the 95% interval of the mean (Student t)."""
+    from scipy import stats
+
+    n = len(values)
+    mean = sum(values) / n
+    if n < 2:
+        return mean, float("nan"), float("nan")
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def cmd_concepts(args: argparse.Namespace) -> int:
+    from jenga_core.concepts.consistency import learn_concepts
+    from jenga_core.concepts.plot import plot_concepts
+
+    store = open_store()
+    data, runs = _transitions(store, args.runs, args.samples)
+    chosen, report = learn_concepts(data.features(), data.push, seed=args.seed, repeats=args.repeats)
+    out = args.plot or get_settings().data_dir / "figures" / "concepts.png"
+    plot_concepts(chosen, data.features(), out)
+    doc = {"runs": runs, "samples": len(data), "figure": str(out), **asdict(report)}
+    doc["chosen"] = [
+        {"concept": c.concept.label, "weight": c.weight, "motion": float(c.mean[4]), "force": float(c.mean[8])}
+        for c in chosen.clusters
+    ]
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(f"concepts from {len(data)} samples of run(s) {runs}; {report.repeats} fits of 80 samples each")
+    print(f"  all four concepts found in {report.complete} of {report.repeats}; clusters kept {report.clusters_kept}")
+    print("  concept      found  motion mm/sample      force N            depth mm")
+    for c in report.concepts:
+        print(
+            f"  {c.concept:<12} {c.found:>3}   {c.motion_mean * 1e3:6.3f} +/- {c.motion_sd * 1e3:5.3f}"
+            f"   {c.force_mean:6.3f} +/- {c.force_sd:5.3f}   {c.depth_mean * 1e3:6.1f} +/- {c.depth_sd * 1e3:4.1f}"
+        )
+    print(f"  figure: {out}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from jenga_core.models.bnn import BNNConfig
+    from jenga_core.models.hma import CONCEPTS_FILE, DYNAMICS_FILE, MANIFEST_FILE, TrainConfig, train_hma
+    from jenga_core.store.schema import RunKind, RunStatus, StepKind
+
+    store = open_store()
+    data, runs = _transitions(store, args.runs, args.samples)
+    dyn = (
+        BNNConfig(seed=args.seed) if args.iterations is None else BNNConfig(seed=args.seed, iterations=args.iterations)
+    )
+    config = TrainConfig(dynamics=dyn, seed=args.seed)
+    params = {"command": "train", "exploration_runs": runs, "samples": len(data), "config": asdict(config)}
+    run_id = store.open_run(RunKind.TRAINING, params, seed=args.seed, code_version=code_version())
+    print(f"run {run_id}: training HMA on {len(data)} samples of run(s) {runs}", file=sys.stderr)
+    try:
+        model, report = train_hma(data, config)
+        folder = model.save(get_settings().data_dir / "models" / f"run-{run_id}")
+        trained_on = {"runs": runs, "samples": len(data)}
+        for kind, name in (
+            ("hma/concepts", CONCEPTS_FILE),
+            ("hma/dynamics", DYNAMICS_FILE),
+            ("hma/manifest", MANIFEST_FILE),
+        ):
+            store.add_model_artifact(run_id, kind, folder / name, trained_on)
+        diag = model.dynamics.diagnostics
+        if diag is not None:
+            for k in range(0, len(diag.elbo), max(1, len(diag.elbo) // 200)):
+                store.log_metric(run_id, "elbo", float(diag.elbo[k]), k, StepKind.ITERATION)
+        for name, count in report.concept_counts.items():
+            store.log_metric(run_id, f"samples/{name}", float(count), 0, StepKind.ITERATION)
+        if args.out is not None:
+            model.save(args.out)
+    except KeyboardInterrupt:
+        store.close_run(run_id, RunStatus.CANCELLED, "interrupted from the keyboard")
+        raise
+    except Exception as exc:
+        store.close_run(run_id, RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
+        raise
+    store.close_run(run_id, RunStatus.FINISHED)
+    doc = {"run_id": run_id, "model": str(folder), **asdict(report)}
+    if args.out is not None:
+        doc["copy"] = str(args.out)
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(f"run {run_id}: trained on {report.samples} samples ({report.pushes} pushes) -> {folder}")
+    print(f"  concepts found {', '.join(report.concepts_found)}; samples per concept {report.concept_counts}")
+    print(f"  all four in {report.consistency.complete} of {report.consistency.repeats} mixture fits")
+    print(f"  {report.concept_seconds:.1f} s concepts, {report.dynamics_seconds:.1f} s BNN (ADVI)")
+    return 0
+
+
+def resolve_model(store: Any, spec: str) -> Path:
+    """A model folder from ``--model``: a training run id, or a folder path ('shipped': data/)."""
+    if spec == "shipped":
+        return get_settings().shipped_model
+    if spec.isdigit():
+        arts = [a for a in store.model_artifacts(int(spec)) if a.kind == "hma/manifest"]
+        if not arts:
+            raise SystemExit(f"jenga: run {spec} has no HMA model (is it a finished training run?)")
+        return Path(arts[0].path).parent
+    path = Path(spec)
+    if not path.is_dir():
+        raise SystemExit(f"jenga: --model {spec!r} is neither a training run id nor a model folder")
+    return path
+
+
+def _load_controller(folder: Path, seed: int, noise: bool) -> Any:
+    import numpy as np
+
+    from jenga_core.control.hma import HMAConfig, HMAController
+    from jenga_core.control.mpc import MPCConfig
+    from jenga_core.inference.exact import ExactInference
+    from jenga_core.models.hma import HMAModel
+
+    model = HMAModel.load(folder)
+    inference = ExactInference(model.dynamics)
+    rng = np.random.default_rng(seed) if noise else None
+    return HMAController(model.dynamics, inference, HMAConfig(mpc=MPCConfig(seed=seed)), noise_rng=rng), model
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    from jenga_core.concepts.concept import Concept
+    from jenga_core.game.exploration import tower_seeds
+    from jenga_core.game.movability import ProbeConfig, probe_tower
+    from jenga_core.game.play import GameRecord, PlayConfig, play_game, table1_counts
+    from jenga_core.store.recording import GameRecorder
+    from jenga_core.store.schema import RunKind, RunStatus
+
+    store = open_store()
+    folder = resolve_model(store, args.model)
+    seeds = tower_seeds(args.seed, args.towers)
+    config = PlayConfig(max_pushes=args.max_pushes)
+    params = {
+        "command": "play",
+        "model": str(folder),
+        "model_run": int(args.model) if args.model.isdigit() else None,
+        "towers": args.towers,
+        "tower_seeds": seeds,
+        "observation_noise": args.noise,
+        "config": asdict(config),
+    }
+    _load_controller(folder, 0, args.noise)  # fail before a run is opened if the model is bad
+    run_id = store.open_run(RunKind.GAME, params, seed=args.seed, code_version=code_version())
+    print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {folder}", file=sys.stderr)
+    names = tuple(c.label for c in Concept)
+    bar = _progress(args.towers, "playing", "game")
+
+    def one(tower_seed: int) -> tuple[GameRecord, int | None]:
+        controller, _ = _load_controller(folder, tower_seed, args.noise)
+        expected = None
+        if args.expected_max:
+            stats = probe_tower(tower_seed, ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0))
+            expected = round(stats.movable_fraction * len(stats.blocks))
+        game = play_game(tower_seed, controller, config, GameRecorder(store, run_id, names), expected_max=expected)
+        return game, expected
+
+    try:
+        results = _map_parallel(one, seeds, args.workers, lambda _r: bar.update(1))
+    except KeyboardInterrupt:
+        store.close_run(run_id, RunStatus.CANCELLED, "interrupted from the keyboard")
+        raise
+    except Exception as exc:
+        store.close_run(run_id, RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        bar.close()
+    store.close_run(run_id, RunStatus.FINISHED)
+    games = [g for g, _ in results]
+    scores = [float(g.score) for g in games]
+    mean, lo, hi = _ci95(scores)
+    expected = [e for _, e in results if e is not None]
+    exp_mean = sum(expected) / len(expected) if expected else None
+    table = table1_counts(games)
+    doc: dict[str, Any] = {
+        "run_id": run_id,
+        "model": str(folder),
+        "tower_seeds": seeds,
+        "scores": scores,
+        "expected_max": [e for _, e in results],
+        "score_mean": mean,
+        "score_ci95": [lo, hi],
+        "expected_max_mean": exp_mean,
+        "fraction_of_max": (sum(scores) / sum(expected)) if expected and sum(expected) else None,
+        "terminations": [g.termination.value for g in games],
+        "table1": asdict(table),
+        "wall_time": sum(g.wall_time for g in games),
+    }
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(f"run {run_id}: {len(games)} game(s) with {folder}")
+    for g, e in results:
+        print(f"  tower {g.tower_seed}: {g.score} consecutive extractions (max {e}), {g.termination.value}")
+    print(f"  mean {mean:.2f}, 95% interval [{lo:.2f}, {hi:.2f}]; expected maximum {exp_mean}")
+    print(_table1_text(table))
+    return 0
+
+
+def _table1_text(table: Any) -> str:
+    lines = ["  blocks  action   tries  successes"]
+    for label, counts in (("all", table.all), ("side", table.side), ("middle", table.middle)):
+        for action in ("push", "extract", "place"):
+            tries = getattr(counts, f"{action}_tries")
+            ok = getattr(counts, f"{action}_successes")
+            rate = f"{100 * ok / tries:.1f}%" if tries else "-"
+            lines.append(f"  {label:<7} {action:<8} {tries:>5}  {ok:>5} ({rate})")
+    return "\n".join(lines)
+
+
+def _model_for_bench(spec: str) -> Any:
+    from jenga_core.models.hma import HMAModel
+
+    store = open_store()
+    return HMAModel.load(resolve_model(store, spec))
+
+
+def _bench_pushes(args: argparse.Namespace) -> list[Any]:
+    """Recorded pushes for the inference bench: from the trial database's explorations, or a
+    short exploration of one tower simulated here when the database has none."""
+    import numpy as np
+
+    from jenga_core.bench.inference import pick_pushes
+    from jenga_core.game.exploration import ExplorationConfig, explore_tower
+    from jenga_core.models.transitions import TransitionSet
+    from jenga_core.store.schema import RunKind, RunStatus
+
+    store = open_store()
+    runs = args.runs or [r.id for r in store.list_runs(kind=RunKind.EXPLORATION, status=RunStatus.FINISHED, limit=50)]
+    if runs:
+        data = TransitionSet.from_store(store, runs)
+    else:
+        print("no exploration in the trial database: simulating one tower (seed 0, 10 pushes)", file=sys.stderr)
+        data = TransitionSet.from_pushes(explore_tower(0, ExplorationConfig(max_pushes=10)).pushes)
+    return pick_pushes(data, args.pushes, np.random.default_rng(args.seed), min_steps=args.max_steps)
+
+
+def cmd_bench_inference(args: argparse.Namespace) -> int:
+    from jenga_core.bench.inference import bench_inference
+    from jenga_core.inference.mcmc import MCMCConfig
+
+    model = _model_for_bench(args.model)
+    pushes = _bench_pushes(args)
+    mcmc = MCMCConfig(chains=args.chains, draws=args.draws, tune=args.tune, seed=args.seed)
+    result = bench_inference(model.dynamics, pushes, mcmc=mcmc, max_steps=args.max_steps, seed=args.seed)
+    if args.json:
+        _emit_json(asdict(result))
+        return 0
+    print(
+        f"jenga bench inference: {result.updates} updates over {result.pushes} recorded pushes (noisy),"
+        f" window {result.window}"
+    )
+    print(f"  exact   {result.exact_ms_median:9.3f} ms median, {result.exact_ms_p95:.3f} ms p95  (target < 2 ms)")
+    print(
+        f"  mcmc    {result.mcmc_ms_median:9.1f} ms median, {result.mcmc_ms_p95:.1f} ms p95"
+        f"  ({result.chains} chains x {result.draws} draws, {result.tune} tune, {result.cores} cores;"
+        f" first call {result.mcmc_first_s:.1f} s; paper 500 ms)"
+    )
+    print(f"  TV distance {result.tv_mean:.4f} mean, {result.tv_max:.4f} max (target mean < 0.05)")
+    print(f"  same most likely concept in {result.argmax_agreement:.0%} of updates")
+    return 0
+
+
+def cmd_bench_control(args: argparse.Namespace) -> int:
+    from threadpoolctl import threadpool_limits
+
+    from jenga_core.bench.control import bench_control
+    from jenga_core.inference.exact import ExactInference
+
+    model = _model_for_bench(args.model)
+    with threadpool_limits(limits=1):
+        result = bench_control(
+            model.dynamics, ExactInference(model.dynamics), pushes=args.pushes, steps=args.steps, seed=args.seed
+        )
+    if args.json:
+        _emit_json(asdict(result))
+        return 0
+    print(f"jenga bench control: {result.decisions} decisions (exact inference + MPC), one thread")
+    print(f"  {result.decisions_per_second:8.1f} decisions/s  (target >= 50; the paper's loop ran at 0.5 Hz)")
+    print(f"  inference {result.inference_ms:6.2f} ms, MPC {result.mpc_ms:6.2f} ms a decision")
+    print(
+        f"  MPC: {result.samples} sequences x {result.horizon} steps,"
+        f" {result.concepts_rolled_out:.2f} concepts rolled out on average"
+    )
+    return 0
+
+
+def cmd_figures(args: argparse.Namespace) -> int:
+    """The paper's Fig. 3 (concepts), Fig. 4 (friction cone; resistance against height) and
+    Fig. 5 (belief over a stuck and an easy push) for a trained model, as PNGs."""
+    _prepare_gl()
+    import numpy as np
+
+    from jenga_core.bench.inference import noisy_buffer
+    from jenga_core.concepts.concept import Concept
+    from jenga_core.concepts.plot import plot_concepts
+    from jenga_core.game.movability import example_pushes
+    from jenga_core.inference.belief import InferenceConfig
+    from jenga_core.inference.exact import ExactInference
+    from jenga_core.inference.plot import belief_trace, plot_belief_evolution
+    from jenga_core.models.hma import HMAModel
+    from jenga_core.models.physics_checks import plot_friction_cone, plot_resistance_height
+    from jenga_core.models.transitions import TransitionSet
+
+    store = open_store()
+    folder = resolve_model(store, args.model)
+    model = HMAModel.load(folder)
+    data, runs = _transitions(store, args.runs, None)
+    labelled = data.labelled_by(model.concepts)
+    out = args.out or get_settings().data_dir / "figures" / folder.name
+    out.mkdir(parents=True, exist_ok=True)
+    plot_concepts(model.concepts, data.features(), out / "fig3_concepts.png")
+    cone = plot_friction_cone(model.dynamics, labelled, out / "fig4a_friction_cone.png")
+    resistance = plot_resistance_height(model.dynamics, labelled, out / "fig4b_resistance_height.png")
+    stuck, easy = example_pushes(args.seed)
+    config = InferenceConfig()
+    rng = np.random.default_rng(args.seed)
+    buffers = {
+        name: noisy_buffer(TransitionSet.from_pushes([record]), config.observation_std(), rng)
+        for name, record in (("stuck block", stuck), ("easy block", easy))
+    }
+    engine = ExactInference(model.dynamics, config)
+    plot_belief_evolution(buffers, engine, model.dynamics, out / "fig5_beliefs.png")
+    final = {name: belief_trace(engine, b)[-1] for name, b in buffers.items()}
+    doc = {
+        "model": str(folder),
+        "exploration_runs": runs,
+        "folder": str(out),
+        "friction_cone": asdict(cone),
+        "resistance_height": asdict(resistance),
+        "final_beliefs": {name: {c.label: float(p[int(c)]) for c in Concept} for name, p in final.items()},
+    }
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(f"figures of {folder} in {out}")
+    print(
+        f"  Fig. 4A: {cone.inside:.1%} of predicted forces inside the friction cone (mu {cone.mu}, "
+        f"tolerance {cone.tolerance} N); measured {cone.measured_inside:.1%}"
+    )
+    print(
+        f"  Fig. 4B: resistance against height: predicted slope {resistance.slope:.2f} N/m "
+        f"(rank correlation {resistance.rank_correlation:+.2f}); measured {resistance.measured_slope:.2f} N/m "
+        f"({resistance.measured_rank_correlation:+.2f})"
+    )
+    for name, p in final.items():
+        print(f"  Fig. 5: {name}: final belief " + ", ".join(f"{c.label} {p[int(c)]:.2f}" for c in Concept))
+    return 0
+
+
+def cmd_table1(args: argparse.Namespace) -> int:
+    from jenga_core.game.play import table1_counts
+
+    store = open_store()
+    towers = store.tower_outcomes(args.runs)
+    table = table1_counts(towers)
+    if args.json:
+        _emit_json({"runs": args.runs, "towers": len(towers), **asdict(table)})
+        return 0
+    print(f"Table 1 over {len(towers)} tower(s) of run(s) {args.runs}")
+    print(_table1_text(table))
+    return 0
+
+
+def add_bench_commands(bench: Any) -> None:
+    p = bench.add_parser("inference", help="exact vs MCMC inference: latency per update and TV distance")
+    p.add_argument("--model", default="shipped", help="training run id, a model folder, or 'shipped'")
+    p.add_argument("--runs", type=int, nargs="*", default=None, help="exploration runs to take pushes from")
+    p.add_argument("--pushes", type=_positive_int, default=3)
+    p.add_argument("--max-steps", type=_positive_int, default=8, help="updates per push (its first N prefixes)")
+    p.add_argument("--chains", type=_positive_int, default=4)
+    p.add_argument("--draws", type=_positive_int, default=3000)
+    p.add_argument("--tune", type=_positive_int, default=500)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_inference)
+    p = bench.add_parser("control", help="HMA control decisions per second (inference + MPC), one thread")
+    p.add_argument("--model", default="shipped", help="training run id, a model folder, or 'shipped'")
+    p.add_argument("--pushes", type=_positive_int, default=4)
+    p.add_argument("--steps", type=_positive_int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_control)
+
+
+def add_commands(sub: Any) -> None:
+    p = sub.add_parser("concepts", help="learn concepts from exploration: consistency and Fig. 3")
+    p.add_argument("--runs", type=int, nargs="*", default=None, help="exploration run ids (default: all finished)")
+    p.add_argument("--samples", type=_positive_int, default=None, help="use only the first N samples")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--repeats", type=_positive_int, default=10)
+    p.add_argument("--plot", type=Path, default=None, help="PNG path (default data/figures/concepts.png)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_concepts)
+
+    p = sub.add_parser("figures", help="the paper's Fig. 3, 4 and 5 for a trained model, as PNGs")
+    p.add_argument("--model", default="shipped", help="training run id, a model folder, or 'shipped'")
+    p.add_argument("--runs", type=int, nargs="*", default=None, help="exploration runs (default: all finished)")
+    p.add_argument("--seed", type=int, default=1000, help="tower whose stuck and easy pushes Fig. 5 shows")
+    p.add_argument("--out", type=Path, default=None, help="folder (default data/figures/<model>)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_figures)
+
+    p = sub.add_parser("table1", help="the paper's Table 1 (push, extract, place tries and successes) of runs")
+    p.add_argument("--runs", type=int, nargs="+", required=True, help="exploration or game run ids")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_table1)
+
+    p = sub.add_parser("train", help="exploration data -> concepts -> BNN; recorded as a training run")
+    p.add_argument("--runs", type=int, nargs="*", default=None, help="exploration run ids (default: all finished)")
+    p.add_argument("--samples", type=_positive_int, default=None, help="train on the first N samples only")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--iterations", type=_positive_int, default=None, help="ADVI iterations (default: BNNConfig's)")
+    p.add_argument("--out", type=Path, default=None, help="also write the model folder here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("play", help="play games on unseen towers with a trained HMA model; recorded")
+    p.add_argument("--model", required=True, help="training run id, a model folder, or 'shipped'")
+    p.add_argument("--towers", type=_positive_int, default=1)
+    p.add_argument("--seed", type=int, default=PLAY_SEED, help="seed of the test towers")
+    p.add_argument("--workers", type=_positive_int, default=1)
+    p.add_argument("--max-pushes", type=_positive_int, default=None)
+    p.add_argument("--noise", action="store_true", help="the controller observes with sensor noise")
+    p.add_argument(
+        "--no-expected-max", dest="expected_max", action="store_false", help="skip probing each tower's movable blocks"
+    )
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_play)

@@ -1,0 +1,1 @@
+"""Tests of jenga_core.control."""

@@ -1,0 +1,67 @@
+"""The learning commands end to end: explore -> concepts -> train -> play -> table1, all recorded."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.server.test_cli import one_json_object, run_jenga
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A data folder with one short exploration (one tower, 8 pushes)."""
+    data = tmp_path_factory.mktemp("lab")
+    proc = run_jenga(["explore", "--towers", "1", "--seed", "5", "--max-pushes", "8", "--json"], data)
+    assert proc.returncode == 0, proc.stderr
+    return data
+
+
+def test_train_records_a_training_run_with_its_model_files(lab: Path) -> None:
+    proc = run_jenga(["train", "--iterations", "300", "--json"], lab)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    run_id = doc["run_id"]
+    model = Path(str(doc["model"]))
+    assert {p.name for p in model.iterdir()} == {"concepts.json", "dynamics.npz", "manifest.json"}
+    counts = doc["concept_counts"]
+    assert isinstance(counts, dict) and sum(counts.values()) == doc["samples"]
+    shown = one_json_object(run_jenga(["runs", "show", str(run_id), "--json"], lab).stdout)
+    assert shown["kind"] == "training" and shown["status"] == "finished"
+
+    played = run_jenga(
+        ["play", "--model", str(run_id), "--towers", "1", "--max-pushes", "2", "--no-expected-max", "--json"], lab
+    )
+    assert played.returncode == 0, played.stderr
+    game = one_json_object(played.stdout)
+    table = game["table1"]
+    assert isinstance(table, dict)
+    assert table["all"]["push_tries"] == 2
+    scores = game["scores"]
+    assert isinstance(scores, list) and len(scores) == 1
+    assert 0 <= scores[0] <= table["all"]["place_successes"] <= table["all"]["push_successes"]
+    counted = one_json_object(run_jenga(["table1", "--runs", str(game["run_id"]), "--json"], lab).stdout)
+    assert counted["all"] == table["all"]
+
+
+def test_train_refuses_a_budget_larger_than_the_data(lab: Path) -> None:
+    proc = run_jenga(["train", "--samples", "100000", "--json"], lab)
+    assert proc.returncode != 0
+    assert "asked for" in proc.stderr
+
+
+def test_play_refuses_an_unknown_model(lab: Path) -> None:
+    proc = run_jenga(["play", "--model", "no/such/folder", "--json"], lab)
+    assert proc.returncode != 0
+    assert "neither a training run id nor a model folder" in proc.stderr
+
+
+def test_concepts_prints_the_consistency_and_writes_figure_3(lab: Path) -> None:
+    proc = run_jenga(["concepts", "--repeats", "3", "--json"], lab)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    assert doc["repeats"] == 3
+    assert Path(str(doc["figure"])).read_bytes()[:4] == b"\x89PNG"
+    found = {c["concept"]: c["found"] for c in doc["concepts"]}  # type: ignore[attr-defined]
+    assert found["no block"] == 3  # every push starts out of contact
