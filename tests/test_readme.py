@@ -25,7 +25,7 @@ def test_the_readme_has_python_to_run() -> None:
     assert python_blocks()
 
 
-@pytest.mark.parametrize("code", python_blocks())
+@pytest.mark.parametrize("code", [c for c in python_blocks() if "TrialStore" in c])
 def test_readme_python_runs(code: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     store = TrialStore.open("sqlite:///data/jenga.db")
@@ -38,3 +38,16 @@ def test_readme_python_runs(code: str, tmp_path: Path, monkeypatch: pytest.Monke
     assert os.path.exists("run.parquet")
     samples = namespace["samples"]
     assert len(samples) == 6  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("code", [c for c in python_blocks() if "HMAModel" in c])
+def test_readme_shipped_model_example_runs(code: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(README.parent)
+    namespace: dict[str, object] = {}
+    exec(compile(code, str(README), "exec"), namespace)
+    belief = namespace["belief"]
+    assert belief.most_likely.label == "no move"  # type: ignore[attr-defined]
+
+
+def test_every_python_block_is_run() -> None:
+    assert all("TrialStore" in c or "HMAModel" in c for c in python_blocks())

@@ -9,6 +9,11 @@ inference, so the per-concept window log-likelihoods ``L_c`` (4,) are computed i
 ``model.predict`` and fed to a tiny PyMC graph through a ``pm.Data`` container: the graph and
 its NUTS step are built and compiled once per engine and reused on every update.
 
+Two NUTS implementations sample the same PyMC model: nutpie (Rust, the default: about 0.7 s an
+update at the paper's settings on 2 cores, where the paper's PyMC3 took 0.5 s on 4) and PyMC's
+own (``sampler="pymc"``: about 30 s an update here, its Python loop costs ~2 ms a draw). nutpie
+compiles the graph once and swaps the data in (``with_data``) for each update.
+
 The posterior over ``c`` is Rao-Blackwellised: the mean over draws of
 ``pi_c exp(L_c) / sum_k pi_k exp(L_k)``. The current state's estimate is the same Gaussian
 fusion as the exact engine's (:func:`~jenga_core.inference.exact.fuse_state`), weighted by the
@@ -29,6 +34,7 @@ from jenga_core.inference.exact import concept_evidence, fuse_state
 from jenga_core.models.protocol import DynamicsModel
 
 StartMethod = Literal["fork", "forkserver", "spawn"]
+Sampler = Literal["nutpie", "pymc"]
 
 
 def _default_cores() -> int:
@@ -48,8 +54,11 @@ class MCMCConfig:
     """Processes running chains in parallel (1: sequential in this process, no fork)."""
     start_method: StartMethod = "fork"
     """How chain processes start when ``cores > 1``: ``fork`` is fastest; inside a process that
-    already runs threads (a server) use ``forkserver`` or ``cores = 1``."""
+    already runs threads (a server) use ``cores = 1`` or ``forkserver`` (whose workers import
+    PyMC anew on every update: about 11 s more per update on a 2-core machine)."""
     target_accept: float = 0.8
+    sampler: Sampler = "nutpie"
+    """Which NUTS runs the model: ``nutpie`` (fast) or ``pymc`` (PyMC's own, as the paper's)."""
     seed: int = 0
     """Base seed; each update's seed also depends on the buffer's length, so the belief after a
     given buffer does not depend on what was inferred before."""
@@ -62,6 +71,8 @@ class MCMCConfig:
             raise ValueError(f"MCMCConfig.tune must be >= 0, got {self.tune}")
         if not 0.0 < self.target_accept < 1.0:
             raise ValueError(f"MCMCConfig.target_accept must be in (0, 1), got {self.target_accept}")
+        if self.sampler not in ("nutpie", "pymc"):
+            raise ValueError(f"MCMCConfig.sampler must be nutpie or pymc, got {self.sampler!r}")
         if self.start_method not in ("fork", "forkserver", "spawn"):
             raise ValueError(f"MCMCConfig.start_method must be fork, forkserver or spawn, got {self.start_method!r}")
 
@@ -94,6 +105,7 @@ class MCMCInference:
         self.mcmc_config = mcmc_config if mcmc_config is not None else MCMCConfig()
         self._obs_std = self.config.observation_std()
         self._graph: tuple[Any, Any] | None = None  # (pm.Model, NUTS step), built on first use
+        self._compiled: Any = None  # nutpie's compiled model, built on first use
 
     def _build(self) -> tuple[Any, Any]:
         import pymc as pm  # noqa: PLC0415 - PyMC takes seconds to import; only this engine needs it
@@ -118,7 +130,10 @@ class MCMCInference:
         pymc_model, step = self._graph
         cfg = self.mcmc_config
         # Only differences between concepts matter: shift so the largest is 0.
-        pm.set_data({"log_likelihood": log_likelihood - log_likelihood.max()}, model=pymc_model)
+        shifted = log_likelihood - log_likelihood.max()
+        if cfg.sampler == "nutpie":
+            return self._sample_nutpie(pymc_model, shifted, seed)
+        pm.set_data({"log_likelihood": shifted}, model=pymc_model)
         trace = pm.sample(
             draws=cfg.draws,
             tune=cfg.tune,
@@ -134,6 +149,24 @@ class MCMCInference:
             return_inferencedata=False,
         )
         return np.asarray(trace.get_values("pi", combine=True), dtype=float).reshape(-1, N_CONCEPTS)
+
+    def _sample_nutpie(self, pymc_model: Any, shifted: np.ndarray, seed: int) -> np.ndarray:
+        import nutpie  # noqa: PLC0415 - see _build
+
+        if self._compiled is None:
+            self._compiled = nutpie.compile_pymc_model(pymc_model)
+        cfg = self.mcmc_config
+        trace = nutpie.sample(
+            self._compiled.with_data(log_likelihood=shifted),
+            draws=cfg.draws,
+            tune=cfg.tune,
+            chains=cfg.chains,
+            cores=min(cfg.cores, cfg.chains),
+            seed=seed,
+            target_accept=cfg.target_accept,
+            progress_bar=False,
+        )
+        return np.asarray(trace.posterior["pi"].values, dtype=float).reshape(-1, N_CONCEPTS)
 
     def posterior(self, buffer: PushBuffer) -> Belief:
         """``P(c | last window of the buffer)`` (4,) by NUTS, and the current state's estimate."""

@@ -17,12 +17,13 @@ SMALL = MCMCConfig(chains=2, draws=400, tune=200, cores=1, seed=3)
 NB, NM, EM, HM = Concept.NO_BLOCK, Concept.NO_MOVE, Concept.EASY_MOVE, Concept.HARD_MOVE
 
 
-@pytest.fixture(scope="module")
-def engines() -> tuple[ExactInference, MCMCInference]:
+@pytest.fixture(scope="module", params=["nutpie", "pymc"])
+def engines(request: pytest.FixtureRequest) -> tuple[ExactInference, MCMCInference]:
+    """Both NUTS implementations sample the same PyMC model."""
     # a wide observation noise so that the toy posteriors are not all one-hot
     config = InferenceConfig(window=2, noise=replace(InferenceConfig().noise, position_sd=0.002, force_sd=0.4))
     model = ToyConceptModel()
-    return ExactInference(model, config), MCMCInference(model, config, SMALL)
+    return ExactInference(model, config), MCMCInference(model, config, replace(SMALL, sampler=request.param))
 
 
 def test_agrees_with_exact_on_toy_pushes(engines: tuple[ExactInference, MCMCInference]) -> None:
@@ -62,6 +63,8 @@ def test_bad_config_raises() -> None:
             MCMCConfig(**bad)
     with pytest.raises(ValueError):
         MCMCConfig(start_method="thread")  # type: ignore[arg-type]  # a bad value on purpose
+    with pytest.raises(ValueError, match="sampler"):
+        MCMCConfig(sampler="stan")  # type: ignore[arg-type]  # a bad value on purpose
     engine = MCMCInference(ToyConceptModel(), InferenceConfig(), SMALL)
     with pytest.raises(ValueError, match="finite"):
         engine.sample_weights(np.array([0.0, np.inf, 0.0, 0.0]), seed=0)
