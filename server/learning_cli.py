@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -146,7 +146,7 @@ def resolve_model(store: Any, spec: str) -> Path:
     return path
 
 
-def _load_controller(folder: Path, seed: int, noise: bool) -> Any:
+def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None) -> Any:
     import numpy as np
 
     from jenga_core.control.hma import HMAConfig, HMAController
@@ -157,7 +157,8 @@ def _load_controller(folder: Path, seed: int, noise: bool) -> Any:
     model = HMAModel.load(folder)
     inference = ExactInference(model.dynamics)
     rng = np.random.default_rng(seed) if noise else None
-    return HMAController(model.dynamics, inference, HMAConfig(mpc=MPCConfig(seed=seed)), noise_rng=rng), model
+    config = replace(hma or HMAConfig(), mpc=replace((hma or HMAConfig()).mpc, seed=seed))
+    return HMAController(model.dynamics, inference, config, noise_rng=rng), model
 
 
 def cmd_play(args: argparse.Namespace) -> int:
@@ -169,10 +170,18 @@ def cmd_play(args: argparse.Namespace) -> int:
     from jenga_core.store.recording import GameRecorder
     from jenga_core.store.schema import RunKind, RunStatus
 
+    from jenga_core.control.hma import HMAConfig
+
     store = open_store()
     folder = resolve_model(store, args.model)
     seeds = tower_seeds(args.seed, args.towers)
     config = PlayConfig(max_pushes=args.max_pushes)
+    defaults = HMAConfig()
+    hma = replace(
+        defaults,
+        retract_threshold=args.retract_threshold or defaults.retract_threshold,
+        retract_consecutive=args.retract_steps or defaults.retract_consecutive,
+    )
     params = {
         "command": "play",
         "model": str(folder),
@@ -181,15 +190,16 @@ def cmd_play(args: argparse.Namespace) -> int:
         "tower_seeds": seeds,
         "observation_noise": args.noise,
         "config": asdict(config),
+        "controller": asdict(hma),
     }
-    _load_controller(folder, 0, args.noise)  # fail before a run is opened if the model is bad
+    _load_controller(folder, 0, args.noise, hma)  # fail before a run is opened if the model is bad
     run_id = store.open_run(RunKind.GAME, params, seed=args.seed, code_version=code_version())
     print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {folder}", file=sys.stderr)
     names = tuple(c.label for c in Concept)
     bar = _progress(args.towers, "playing", "game")
 
     def one(tower_seed: int) -> tuple[GameRecord, int | None]:
-        controller, _ = _load_controller(folder, tower_seed, args.noise)
+        controller, _ = _load_controller(folder, tower_seed, args.noise, hma)
         expected = None
         if args.expected_max:
             stats = probe_tower(tower_seed, ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0))
@@ -464,6 +474,8 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--max-pushes", type=_positive_int, default=None)
     p.add_argument("--noise", action="store_true", help="the controller observes with sensor noise")
+    p.add_argument("--retract-threshold", type=float, default=None, help="retract when P(no move) exceeds this")
+    p.add_argument("--retract-steps", type=_positive_int, default=None, help="...for this many steps in a row")
     p.add_argument(
         "--no-expected-max", dest="expected_max", action="store_false", help="skip probing each tower's movable blocks"
     )

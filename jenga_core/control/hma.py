@@ -47,10 +47,13 @@ class HMAConfig:
     """Cost per unit of predicted P(no move) per look-ahead step (cost units of the MPC)."""
     min_belief: float = 0.02
     """Concepts less likely than this are not rolled out (the most likely one always is)."""
-    retract_threshold: float = 0.7
+    retract_threshold: float = 0.9
     """Retract once P(no move) exceeds this..."""
-    retract_consecutive: int = 2
-    """...for this many consecutive steps..."""
+    retract_consecutive: int = 3
+    """...for this many consecutive steps. The push's force limit already stops a stuck block
+    within two or three samples, so a retraction must be sure: with 0.7 for 2 steps a model
+    trained on 100 samples retracted 22 moving blocks over 5 validation towers (seed 2000)
+    and scored 10.0 a game; with 0.9 for 3 steps, 12.6."""
     min_steps: int = 3
     """...counting only steps with at least this many observed transitions."""
 

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
+from jenga_core.game.exploration import ExplorationConfig
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.extract import ExtractConfig
 from jenga_core.primitives.push import PushConfig, PushObservation
@@ -71,11 +72,15 @@ class MPCConfig:
     """Random-walk spread of the heading per step, radians."""
     contact_sd: float = 0.001
     """Random-walk spread of the contact location per step, metres."""
-    max_heading: float = PushConfig().max_heading
-    """Largest |phi| sampled, radians (the push primitive's limit)."""
-    max_contact: float = 0.0075
-    """Largest |w| sampled, metres: inside the face for the narrowest block (half of 24.05 mm,
-    less the 4 mm finger radius and the primitive's 0.5 mm margin)."""
+    max_heading: float = 2.0 * ExplorationConfig().heading_sd
+    """Largest |phi| sampled, radians: the range exploration covers (two standard deviations
+    of its random headings), where the learned model has data. Allowed the primitive's whole
+    range (0.35 rad), the planner pushed at the limit nearly always (median |phi| 0.35 rad over
+    450 pushes of 10 games): the model, fitted on |phi| < 0.2, predicted progress there that
+    the tower did not give, and blocks came out less often."""
+    max_contact: float = 0.006
+    """Largest |w| sampled, metres: the contact locations exploration covers
+    (``RandomPushPolicy.lateral_range``), inside the face of the narrowest block."""
     start_contact: float = 0.0
     """Contact location of the pre-contact pose, metres (the face's centre)."""
     goal_displacement: float = ExtractConfig().trigger_displacement

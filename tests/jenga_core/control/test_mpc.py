@@ -79,7 +79,7 @@ class JammingToy(ToyModel):
 
 
 def test_predicted_no_move_rises_for_actions_under_which_the_block_would_look_stuck() -> None:
-    config = MPCConfig(samples=200, hold_fraction=1.0)
+    config = MPCConfig(samples=200, hold_fraction=1.0, max_heading=0.35)  # headings that jam the toy block
     seqs = sample_sequences(np.zeros(2), config, np.random.default_rng(0))
     probs = np.array([0.01, 0.04, 0.9, 0.05])
     *_, no_move = rollout_concepts(JammingToy(), contact_state(), seqs, probs, observation_var=1e-4)
