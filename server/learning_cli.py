@@ -150,7 +150,6 @@ def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None) -> A
     import numpy as np
 
     from jenga_core.control.hma import HMAConfig, HMAController
-    from jenga_core.control.mpc import MPCConfig
     from jenga_core.inference.exact import ExactInference
     from jenga_core.models.hma import HMAModel
 
@@ -164,13 +163,12 @@ def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None) -> A
 def cmd_play(args: argparse.Namespace) -> int:
     _prepare_gl()
     from jenga_core.concepts.concept import Concept
+    from jenga_core.control.hma import HMAConfig
     from jenga_core.game.exploration import tower_seeds
     from jenga_core.game.movability import ProbeConfig, probe_tower
-    from jenga_core.game.play import GameRecord, PlayConfig, play_game, table1_counts
+    from jenga_core.game.play import GameRecord, PlayConfig, play_game
     from jenga_core.store.recording import GameRecorder
     from jenga_core.store.schema import RunKind, RunStatus
-
-    from jenga_core.control.hma import HMAConfig
 
     store = open_store()
     folder = resolve_model(store, args.model)
@@ -218,6 +216,12 @@ def cmd_play(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     store.close_run(run_id, RunStatus.FINISHED)
+    return _report_games(run_id, folder, seeds, results, args.json)
+
+
+def _report_games(run_id: int, folder: Path, seeds: list[int], results: list[Any], as_json: bool) -> int:
+    from jenga_core.game.play import table1_counts
+
     games = [g for g, _ in results]
     scores = [float(g.score) for g in games]
     mean, lo, hi = _ci95(scores)
@@ -238,7 +242,7 @@ def cmd_play(args: argparse.Namespace) -> int:
         "table1": asdict(table),
         "wall_time": sum(g.wall_time for g in games),
     }
-    if args.json:
+    if as_json:
         _emit_json(doc)
         return 0
     print(f"run {run_id}: {len(games)} game(s) with {folder}")
