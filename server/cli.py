@@ -111,7 +111,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from jenga_core.game.records import TowerRun, save_runs, summarize
     from jenga_core.primitives.records import PushRecord
     from jenga_core.store.recording import StoreRecorder
-    from jenga_core.store.schema import RunKind, RunStatus
+    from jenga_core.store.schema import RunKind
 
     config = ExplorationConfig(max_pushes=args.max_pushes)
     seeds = tower_seeds(args.seed, args.towers)
@@ -135,16 +135,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
         return explore_tower(tower_seed, config, Listener(store, run_id))
 
     try:
-        runs = _map_parallel(one, seeds, args.workers, lambda _r: None)
-    except KeyboardInterrupt:
-        store.close_run(run_id, RunStatus.CANCELLED, "interrupted from the keyboard")
-        raise
-    except Exception as exc:
-        store.close_run(run_id, RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
-        raise
+        with store.closing(run_id):
+            runs = _map_parallel(one, seeds, args.workers, lambda _r: None)
     finally:
         bar.close()
-    store.close_run(run_id, RunStatus.FINISHED)
     summary = summarize(runs)
     if args.out is not None:
         save_runs(Path(args.out), runs, {"run_id": run_id, **params})

@@ -82,7 +82,7 @@ def cmd_concepts(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from jenga_core.models.bnn import BNNConfig
     from jenga_core.models.hma import CONCEPTS_FILE, DYNAMICS_FILE, MANIFEST_FILE, TrainConfig, train_hma
-    from jenga_core.store.schema import RunKind, RunStatus, StepKind
+    from jenga_core.store.schema import RunKind, StepKind
 
     store = open_store()
     data, runs = _transitions(store, args.runs, args.samples)
@@ -93,7 +93,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     params = {"command": "train", "exploration_runs": runs, "samples": len(data), "config": asdict(config)}
     run_id = store.open_run(RunKind.TRAINING, params, seed=args.seed, code_version=code_version())
     print(f"run {run_id}: training HMA on {len(data)} samples of run(s) {runs}", file=sys.stderr)
-    try:
+    with store.closing(run_id):
         model, report = train_hma(data, config)
         folder = model.save(get_settings().data_dir / "models" / f"run-{run_id}")
         trained_on = {"runs": runs, "samples": len(data)}
@@ -111,13 +111,6 @@ def cmd_train(args: argparse.Namespace) -> int:
             store.log_metric(run_id, f"samples/{name}", float(count), 0, StepKind.ITERATION)
         if args.out is not None:
             model.save(args.out)
-    except KeyboardInterrupt:
-        store.close_run(run_id, RunStatus.CANCELLED, "interrupted from the keyboard")
-        raise
-    except Exception as exc:
-        store.close_run(run_id, RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
-        raise
-    store.close_run(run_id, RunStatus.FINISHED)
     doc = {"run_id": run_id, "model": str(folder), **asdict(report)}
     if args.out is not None:
         doc["copy"] = str(args.out)
@@ -168,7 +161,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     from jenga_core.game.movability import ProbeConfig, probe_tower
     from jenga_core.game.play import GameRecord, PlayConfig, play_game
     from jenga_core.store.recording import GameRecorder
-    from jenga_core.store.schema import RunKind, RunStatus
+    from jenga_core.store.schema import RunKind
 
     store = open_store()
     folder = resolve_model(store, args.model)
@@ -206,16 +199,10 @@ def cmd_play(args: argparse.Namespace) -> int:
         return game, expected
 
     try:
-        results = _map_parallel(one, seeds, args.workers, lambda _r: bar.update(1))
-    except KeyboardInterrupt:
-        store.close_run(run_id, RunStatus.CANCELLED, "interrupted from the keyboard")
-        raise
-    except Exception as exc:
-        store.close_run(run_id, RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
-        raise
+        with store.closing(run_id):
+            results = _map_parallel(one, seeds, args.workers, lambda _r: bar.update(1))
     finally:
         bar.close()
-    store.close_run(run_id, RunStatus.FINISHED)
     return _report_games(run_id, folder, seeds, results, args.json)
 
 

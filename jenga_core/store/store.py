@@ -249,6 +249,20 @@ class TrialStore:
             run.error = error
         checkpoint(self.engine)
 
+    @contextmanager
+    def closing(self, run_id: int) -> Iterator[int]:
+        """Close ``run_id`` when the block ends: ``finished``; ``cancelled`` on a keyboard
+        interrupt; ``failed`` with the error on any other exception (which propagates)."""
+        try:
+            yield run_id
+        except KeyboardInterrupt:
+            self.close_run(run_id, db.RunStatus.CANCELLED, "interrupted from the keyboard")
+            raise
+        except Exception as exc:
+            self.close_run(run_id, db.RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
+            raise
+        self.close_run(run_id, db.RunStatus.FINISHED)
+
     def recover_interrupted(self) -> list[int]:
         """Mark ``running`` runs whose writing process on this host is gone as interrupted."""
         host = socket.gethostname()
