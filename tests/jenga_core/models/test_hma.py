@@ -18,6 +18,7 @@ from jenga_core.inference.belief import InferenceConfig
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.bnn import BNNConfig
 from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
+from jenga_core.models.physics_checks import friction_cone
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import PushRecord
 from jenga_core.testing import synthetic_transitions
@@ -90,3 +91,12 @@ def test_the_shipped_model_plays_a_game(shipped: HMAModel) -> None:
     assert len(game.pushes) == 3
     assert all(trace is not None and trace.shape[1] == 4 for trace in game.belief_traces)
     assert game.score <= game.placed <= len(game.extractions)
+
+
+def test_figure_4a_the_shipped_models_forces_lie_in_the_friction_cone(
+    shipped: HMAModel, fig5_pushes: tuple[PushRecord, PushRecord]
+) -> None:
+    data = TransitionSet.from_pushes(fig5_pushes)
+    figures = friction_cone(shipped.dynamics, data.labelled_by(shipped.concepts))
+    assert figures.rows > 10
+    assert figures.inside > 0.9, figures
