@@ -92,7 +92,7 @@ def synthetic_transitions(
             nxt = s.copy()
             nxt[_JX] += 0.001
             nxt[_JY] += 0.001 * np.sin(phi)
-            if step < ph.approach_steps - 1:
+            if step < ph.approach_steps:
                 concept = Concept.NO_BLOCK
                 nxt[_FX] = rng.normal(0.0, ph.force_sd)
                 nxt[_FY] = rng.normal(0.0, ph.force_sd)

@@ -51,7 +51,10 @@ def _ci95(values: list[float]) -> tuple[float, float, float]:
 
 
 def cmd_concepts(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from jenga_core.concepts.consistency import learn_concepts
+    from jenga_core.concepts.features import feature_index
     from jenga_core.concepts.plot import plot_concepts
 
     store = open_store()
@@ -61,7 +64,12 @@ def cmd_concepts(args: argparse.Namespace) -> int:
     plot_concepts(chosen, data.features(), out)
     doc = {"runs": runs, "samples": len(data), "figure": str(out), **asdict(report)}
     doc["chosen"] = [
-        {"concept": c.concept.label, "weight": c.weight, "motion": float(c.mean[4]), "force": float(c.mean[8])}
+        {
+            "concept": c.concept.label,
+            "weight": c.weight,
+            "motion": float(c.mean[feature_index("dq_x")]),
+            "force": float(np.hypot(c.mean[feature_index("f_x")], c.mean[feature_index("f_y")])),
+        }
         for c in chosen.clusters
     ]
     if args.json:
@@ -95,7 +103,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(f"run {run_id}: training HMA on {len(data)} samples of run(s) {runs}", file=sys.stderr)
     with store.closing(run_id):
         model, report = train_hma(data, config)
-        folder = model.save(get_settings().data_dir / "models" / f"run-{run_id}")
+        folder = model.save((get_settings().data_dir / "models" / f"run-{run_id}").resolve())
         trained_on = {"runs": runs, "samples": len(data)}
         for kind, name in (
             ("hma/concepts", CONCEPTS_FILE),

@@ -102,5 +102,5 @@ def learn_concepts(
     """The concepts of the samples: the first of ``repeats`` fits that found all four
     concepts (else the one that found the most), and the consistency report of all of them."""
     fits = repeat_fits(features, push, seed, repeats, config)
-    chosen = max(fits, key=lambda cs: (len(cs.concepts), -fits.index(cs)))
+    _, chosen = max(enumerate(fits), key=lambda kv: (len(kv[1].concepts), -kv[0]))
     return chosen, summarize_fits(fits)

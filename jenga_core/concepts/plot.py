@@ -3,25 +3,27 @@ extraction depth, with the samples they label, as a PNG (matplotlib, no display 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from types import MappingProxyType
 
-import matplotlib as mpl
-
-mpl.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 from jenga_core.concepts.clustering import ConceptSet
 from jenga_core.concepts.concept import Concept
 from jenga_core.concepts.features import feature_index
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
 
-CONCEPT_COLOURS: dict[Concept, str] = {
-    Concept.NO_BLOCK: "#2ca02c",
-    Concept.NO_MOVE: "#7f7f7f",
-    Concept.EASY_MOVE: "#1f77b4",
-    Concept.HARD_MOVE: "#e5b800",
-}
+CONCEPT_COLOURS: Mapping[Concept, str] = MappingProxyType(
+    {
+        Concept.NO_BLOCK: "#2ca02c",
+        Concept.NO_MOVE: "#7f7f7f",
+        Concept.EASY_MOVE: "#1f77b4",
+        Concept.HARD_MOVE: "#e6b400",
+    }
+)
 """The paper's colours: green no block, grey no move, blue easy move, yellow hard move."""
 
 _AXES = (
@@ -43,7 +45,8 @@ def plot_concepts(concepts: ConceptSet, features: np.ndarray, path: Path, max_po
     labels = concepts.classify(features)
     rng = np.random.default_rng(0)
     shown = rng.permutation(len(features))[:max_points]
-    fig = plt.figure(figsize=(7.5, 6.0))
+    fig = Figure(figsize=(7.5, 6.0))
+    FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
     pts = _project(features[shown])
     for concept in Concept:
@@ -71,5 +74,4 @@ def plot_concepts(concepts: ConceptSet, features: np.ndarray, path: Path, max_po
     ax.legend(loc="upper left")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return path

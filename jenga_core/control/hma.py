@@ -147,7 +147,8 @@ class HMAController:
 
     # -- beliefs -----------------------------------------------------------------------
     def belief_trace(self) -> np.ndarray:
-        """P(concept) at each step of the current push, (steps, 4) in Concept order."""
+        """P(concept) over the current push, (T + 1, 4) in Concept order once the push has ended
+        (:meth:`end_push`): row t is the belief after t observed transitions, row 0 the prior."""
         return np.array([b.probs for b in self.beliefs]).reshape(-1, len(Concept))
 
     # -- GameController ----------------------------------------------------------------
@@ -155,4 +156,9 @@ class HMAController:
         return self
 
     def end_push(self, record: PushRecord) -> np.ndarray | None:
+        """The push's belief trace, with the belief after its last sample (a push that ended
+        by force limit or extraction was not asked for an action after it)."""
+        if self._buffer is not None and record.samples and len(self.beliefs) == len(record.samples):
+            self._buffer.append(self._last_action, self.observe(record.samples[-1].next_state))
+            self.beliefs.append(self.inference.posterior(self._buffer))
         return self.belief_trace()

@@ -41,19 +41,16 @@ from jenga_core.game.exploration import ExplorationConfig
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.extract import ExtractConfig
 from jenga_core.primitives.push import PushConfig, PushObservation
-from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import ACTION_DIM, ACTION_FIELDS, STATE_DIM, STATE_FIELDS
 from jenga_core.sim.blocks import BlockId
+from jenga_core.sim.tower import RADIUS_OF_GYRATION
 
 _Q_X = STATE_FIELDS.index("q_x")
 _Q_Y = STATE_FIELDS.index("q_y")
 _Q_THETA = STATE_FIELDS.index("q_theta")
 _P = STATE_FIELDS.index("p")
-_PHI = 0
-_W = 1
-_V = 2
-
-RADIUS_OF_GYRATION = 0.023
-"""The block's radius of gyration (metres): scales a rotation to a distance (the paper's)."""
+_PHI = ACTION_FIELDS.index("phi")
+_W = ACTION_FIELDS.index("w")
 
 
 @dataclass(frozen=True)
@@ -194,17 +191,18 @@ def rollout_concepts(
     little in the costs, and the model calls are the controller's cost.
 
     What a predicted step *looks like* is judged against templates: each concept's predicted
-    state change for the reference action (default: a straight push, ``phi = 0``, at the
-    first sequence's contact location) from ``state`` (4 rows, one call). Along each
-    hypothesis' rollout a belief, starting from ``probs`` (4,), is updated by Bayes' rule with
-    each template's Gaussian likelihood of the predicted change (the template's predictive
-    variance plus ``observation_var`` (9,), as inference weighs an observed transition; the
-    concept may change between steps). The predicted P(no move) after step t is the average
-    of that belief over the hypotheses, weighted by ``probs``: it rises for actions under which
-    a block believed to move would behave like a stuck one. (Comparing a rollout with the
-    model's predictions for the *same* action instead would leave the belief where it is
-    whenever the concepts predict the same motion: an action that jams a moving block would
-    go unpunished.)
+    state change for the reference action (default: a straight push, ``phi = 0``, at the first
+    sequence's contact location) from ``state`` (4 rows, one call). Along each hypothesis'
+    rollout a belief, starting from ``probs`` (4,), is updated by Bayes' rule with each
+    template's Gaussian likelihood of the predicted change (the template's predictive variance
+    plus ``observation_var`` (9,), as inference weighs an observed transition; the templates are
+    computed once, from ``state``, and used for every step of the horizon; there is no
+    transition between concepts, only the ``floor`` on each probability). The predicted P(no
+    move) after step t is the average of that belief over the hypotheses, weighted by ``probs``:
+    it rises for actions under which a block believed to move would behave like a stuck one.
+    (Comparing a rollout with the model's predictions for the *same* action instead would leave
+    the belief where it is whenever the concepts predict the same motion: an action that jams a
+    moving block would go unpunished.)
 
     Returns the hypotheses' concept codes (m,) and weights (m,) (summing to 1), their states
     (m, samples, horizon, 9), and the predicted P(no move) after each step (samples, horizon).

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -18,19 +17,10 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
+from jenga_core.concepts.plot import CONCEPT_COLOURS
 from jenga_core.inference.belief import ConceptInference, PushBuffer
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.records import STATE_FIELDS
-
-CONCEPT_COLOURS: Mapping[Concept, str] = MappingProxyType(
-    {
-        Concept.NO_BLOCK: "#2ca02c",
-        Concept.NO_MOVE: "#7f7f7f",
-        Concept.EASY_MOVE: "#1f77b4",
-        Concept.HARD_MOVE: "#e6b400",
-    }
-)
-"""The paper's Fig. 3 colours: green no block, grey no move, blue easy move, yellow hard move."""
 
 
 def belief_trace(engine: ConceptInference, buffer: PushBuffer) -> np.ndarray:

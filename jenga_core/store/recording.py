@@ -1,14 +1,19 @@
-"""Recording explorations and games into the store as they happen: one transaction per push."""
+"""Recording explorations and games into the store as they happen: one transaction per push
+(and one for a push's beliefs)."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from jenga_core.game.play import GameRecord
 from jenga_core.game.records import TowerRun
 from jenga_core.primitives.records import ExtractionRecord, PushRecord
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store.store import TrialStore
+
+if TYPE_CHECKING:
+    from jenga_core.game.play import GameRecord
 
 
 class StoreRecorder:
@@ -45,7 +50,7 @@ class StoreRecorder:
 
 class GameRecorder:
     """A game listener that writes each game's tower, pushes (with samples), the belief over
-    concepts at every sample, extractions and the game's score to a :class:`TrialStore`."""
+    concepts after every sample, extractions and the game's score to a :class:`TrialStore`."""
 
     def __init__(self, store: TrialStore, run_id: int, concept_names: tuple[str, ...]) -> None:
         self._towers = StoreRecorder(store, run_id)
@@ -61,8 +66,9 @@ class GameRecorder:
         push_id = self._towers.last_push
         if beliefs is None or push_id is None or not len(record.samples):
             return
-        for sample_id, probs in zip(self.store.sample_ids(push_id), beliefs, strict=False):
-            self.store.add_belief(self.run_id, self.concept_names, probs / probs.sum(), sample_id=sample_id)
+        # beliefs[t] is the belief after t transitions: sample i's is beliefs[i + 1].
+        after = np.asarray(beliefs)[1 : len(record.samples) + 1]
+        self.store.add_beliefs(self.run_id, self.concept_names, after, self.store.sample_ids(push_id)[: len(after)])
 
     def extracted(self, record: ExtractionRecord) -> None:
         self._towers.extracted(record)

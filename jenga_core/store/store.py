@@ -426,6 +426,24 @@ class TrialStore:
             s.flush()
             return row.id
 
+    def add_beliefs(
+        self, run_id: int, concepts: Sequence[str], probabilities: np.ndarray, sample_ids: Sequence[int]
+    ) -> None:
+        """Beliefs at many samples in one transaction: ``probabilities`` (n, k) rows summing to one,
+        ``sample_ids`` (n,)."""
+        p = np.asarray(probabilities, dtype=_F8)
+        if p.ndim != 2 or p.shape[1] != len(concepts) or len(p) != len(sample_ids):
+            raise StoreError(f"beliefs must be ({len(sample_ids)}, {len(concepts)}), got {p.shape}")
+        if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(np.abs(p.sum(axis=1) - 1) > 1e-6):
+            raise StoreError("every belief must be probabilities summing to 1")
+        names = {"names": list(concepts)}
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            s.add_all(
+                db.Belief(run_id=run_id, sample_id=int(i), concepts=names, probabilities=row.tobytes())
+                for i, row in zip(sample_ids, p, strict=True)
+            )
+
     # -- reading ------------------------------------------------------------------------
     def get_run(self, run_id: int) -> RunInfo:
         with Session(self.engine) as s:

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from jenga_core.concepts.consistency import check_consistency, learn_concepts
 from jenga_core.concepts.features import FEATURE_DIM, FEATURE_FIELDS, concept_features, feature_index
 from jenga_core.concepts.naming import name_cluster
 from jenga_core.concepts.plot import plot_concepts
+from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from tests.jenga_core.concepts.synthetic import synthetic_pushes
 
 
@@ -31,9 +33,10 @@ def test_features_are_the_papers_groups() -> None:
     s, a, s1, _, _ = synthetic_pushes(3, np.random.default_rng(0))
     x = concept_features(s, a, s1)
     assert x.shape == (len(s), 17)
-    assert np.allclose(x[:, feature_index("dq_x")], s1[:, 0] - s[:, 0])
-    assert np.allclose(x[:, feature_index("df_x")], s1[:, 4] - s[:, 4])
-    assert np.allclose(x[:, feature_index("a_phi")], a[:, 0])
+    qx, fx = STATE_FIELDS.index("q_x"), STATE_FIELDS.index("f_x")
+    assert np.allclose(x[:, feature_index("dq_x")], s1[:, qx] - s[:, qx])
+    assert np.allclose(x[:, feature_index("df_x")], s1[:, fx] - s[:, fx])
+    assert np.allclose(x[:, feature_index("a_phi")], a[:, ACTION_FIELDS.index("phi")])
     assert FEATURE_FIELDS[12:14] == ("J_x", "J_y")
     with pytest.raises(ValueError, match="expected states"):
         concept_features(s[:, :8], a, s1)
@@ -69,16 +72,16 @@ def test_mixture_recovers_four_known_behaviours(pushes: tuple[np.ndarray, np.nda
     assert by_name[Concept.EASY_MOVE].motion_sd < 0.0002
 
 
-def test_naming_does_not_depend_on_cluster_order(pushes: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+def test_names_and_labels_do_not_depend_on_the_order_of_the_clusters(
+    pushes: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> None:
     x, push, _ = pushes
-    perm = np.random.default_rng(1).permutation(len(x))
-    a = fit_concepts(x, push, seed=4)
-    b = fit_concepts(x[perm], push[perm], seed=4)
-    assert a.concepts == b.concepts
-    for concept in a.concepts:
-        assert np.allclose(
-            a.concept_mean(concept)[feature_index("f_x")], b.concept_mean(concept)[feature_index("f_x")], atol=0.1
-        )
+    cs = fit_concepts(x, push, seed=4)
+    shuffled = replace(cs, clusters=tuple(reversed(cs.clusters)))
+    assert [c.concept for c in shuffled.clusters] != [c.concept for c in cs.clusters]
+    np.testing.assert_array_equal(shuffled.classify(x), cs.classify(x))
+    for cluster in cs.clusters:
+        assert name_cluster(cluster.mean) == cluster.concept
 
 
 def test_concept_set_round_trips_and_rejects_bad_files(

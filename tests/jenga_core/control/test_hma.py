@@ -7,7 +7,6 @@ from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig, HMAController
 from jenga_core.control.mpc import MPCConfig
 from jenga_core.game.play import PlayConfig, play_game, table1_counts
-from jenga_core.primitives.records import PushEnd
 from tests.jenga_core.control.test_toys import F, ToyInference, ToyModel, contact_state, run_toy_push
 
 GAP = 4
@@ -76,7 +75,7 @@ def test_hma_plays_a_short_game_on_a_simulated_tower() -> None:
     assert len(game.pushes) == 3
     for push, trace in zip(game.pushes, game.belief_traces, strict=True):
         assert trace is not None and trace.shape[1] == 4
-        assert trace.shape[0] == len(push.samples) + (push.end == PushEnd.RETRACT), "one belief per decision"
+        assert trace.shape[0] == len(push.samples) + 1, "the prior, then one belief after every sample"
     assert 0 <= game.score <= game.placed <= len(game.extractions) <= len(game.pushes)
     counts = table1_counts([game]).all
     assert counts.push_successes == len(game.extractions) and counts.place_successes == game.placed

@@ -2,10 +2,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+from sqlalchemy import func, select
 
+from jenga_core.bench.store import synthetic_push
+from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
-from jenga_core.store.store import TrialStore
+from jenga_core.store.store import StoreError, TrialStore
 
 
 def test_closing_marks_a_run_finished_failed_or_cancelled(tmp_path: Path) -> None:
@@ -26,3 +30,18 @@ def test_closing_marks_a_run_finished_failed_or_cancelled(tmp_path: Path) -> Non
     with pytest.raises(KeyboardInterrupt), store.closing(stopped):
         raise KeyboardInterrupt
     assert store.get_run(stopped).status == db.RunStatus.CANCELLED
+
+
+def test_beliefs_of_a_push_are_written_together_or_not_at_all(tmp_path: Path) -> None:
+    store = TrialStore.open(f"sqlite:///{tmp_path / 'j.db'}")
+    run = store.open_run(db.RunKind.GAME, {})
+    tower = store.add_tower(run, TowerSpec.sample(0))
+    push = store.append_push(run, tower, 0, synthetic_push(np.random.default_rng(0), 3))
+    ids = store.sample_ids(push)
+    names = ("a", "b")
+    with pytest.raises(StoreError, match="summing to 1"):
+        store.add_beliefs(run, names, np.array([[0.5, 0.5], [0.9, 0.9], [1.0, 0.0]]), ids)
+    store.add_beliefs(run, names, np.array([[0.5, 0.5], [0.1, 0.9], [1.0, 0.0]]), ids)
+    with store.engine.connect() as conn:
+        rows = conn.execute(select(func.count()).select_from(db.Belief)).scalar_one()
+    assert rows == 3
