@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -156,8 +157,10 @@ def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None) -> A
 
     model = HMAModel.load(folder)
     inference = ExactInference(model.dynamics)
-    rng = np.random.default_rng(seed) if noise else None
-    config = replace(hma or HMAConfig(), mpc=replace((hma or HMAConfig()).mpc, seed=seed))
+    noise_seed, mpc_seed = np.random.SeedSequence(seed).spawn(2)  # independent streams
+    rng = np.random.default_rng(noise_seed) if noise else None
+    base = hma or HMAConfig()
+    config = replace(base, mpc=replace(base.mpc, seed=int(mpc_seed.generate_state(1)[0])))
     return HMAController(model.dynamics, inference, config, noise_rng=rng), model
 
 
@@ -292,7 +295,8 @@ def cmd_bench_inference(args: argparse.Namespace) -> int:
 
     model = _model_for_bench(args.model)
     pushes = _bench_pushes(args)
-    mcmc = MCMCConfig(chains=args.chains, draws=args.draws, tune=args.tune, seed=args.seed)
+    cores = min(args.chains, os.cpu_count() or 1)
+    mcmc = MCMCConfig(chains=args.chains, draws=args.draws, tune=args.tune, cores=cores, seed=args.seed)
     result = bench_inference(model.dynamics, pushes, mcmc=mcmc, max_steps=args.max_steps, seed=args.seed)
     if args.json:
         _emit_json(asdict(result))

@@ -16,18 +16,24 @@ from typing import Protocol
 import numpy as np
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
+from jenga_core.primitives.push import PushConfig
 from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from jenga_core.sim.blocks import TowerConfig
 from jenga_core.sim.sensing import NoiseConfig
 
 
-def observation_noise(noise: NoiseConfig, sample_period: float = 0.0125) -> np.ndarray:
+def observation_noise(
+    noise: NoiseConfig,
+    sample_period: float = PushConfig().step_length / PushConfig().speed,
+    perturbation_blocks: int = 3 * TowerConfig().layers - 1,
+) -> np.ndarray:
     """Standard deviation (9,) of each state component's observation error, STATE_FIELDS order.
 
     Block position (q_x, q_y, q_z) from the camera, rotation q_theta likewise; the force
     after the sensor's first-order low-pass filter (white noise of ``force_sd`` sampled every
     ``sample_period`` seconds keeps ``sqrt(alpha / (2 - alpha))`` of its spread); the tower
-    perturbation p is an average over many blocks' camera poses (44 blocks); the robot's
-    pose J from forward kinematics.
+    perturbation p is an average over the camera poses of ``perturbation_blocks`` blocks (all
+    but the pushed one of an 18-layer tower); the robot's pose J from forward kinematics.
     """
     if noise.force_cutoff > 0:
         alpha = sample_period / (sample_period + 1.0 / (2.0 * np.pi * noise.force_cutoff))
@@ -41,7 +47,7 @@ def observation_noise(noise: NoiseConfig, sample_period: float = 0.0125) -> np.n
         "q_theta": noise.yaw_sd,
         "f_x": force,
         "f_y": force,
-        "p": noise.position_sd / np.sqrt(44.0),
+        "p": noise.position_sd / np.sqrt(perturbation_blocks),
         "J_x": noise.finger_sd,
         "J_y": noise.finger_sd,
     }

@@ -22,8 +22,7 @@ MCMC belief; the latent state is not sampled (its marginal would not change ``P(
 
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -37,10 +36,6 @@ StartMethod = Literal["fork", "forkserver", "spawn"]
 Sampler = Literal["nutpie", "pymc"]
 
 
-def _default_cores() -> int:
-    return min(4, os.cpu_count() or 1)
-
-
 @dataclass(frozen=True)
 class MCMCConfig:
     """NUTS settings; the defaults are the paper's (4 chains x 3000 draws after 500 tuning)."""
@@ -50,8 +45,10 @@ class MCMCConfig:
     """Draws kept per chain."""
     tune: int = 500
     """Tuning (burn-in) iterations per chain, discarded."""
-    cores: int = field(default_factory=_default_cores)
-    """Processes running chains in parallel (1: sequential in this process, no fork)."""
+    cores: int = 1
+    """Processes running chains in parallel (1: sequential in this process, no fork); the paper
+    ran its 4 chains on 4 CPUs (``jenga bench inference`` uses as many cores as there are, up to
+    the chains)."""
     start_method: StartMethod = "fork"
     """How chain processes start when ``cores > 1``: ``fork`` is fastest; inside a process that
     already runs threads (a server) use ``cores = 1`` or ``forkserver`` (whose workers import

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +39,7 @@ class TrainConfig:
     four concepts is used."""
     dynamics: BNNConfig = field(default_factory=BNNConfig)
     seed: int = 0
+    """Seeds the concept draws and the BNN (it replaces ``dynamics.seed``)."""
 
     def __post_init__(self) -> None:
         if self.concept_repeats < 1:
@@ -112,7 +113,7 @@ def train_hma(data: TransitionSet, config: TrainConfig | None = None) -> tuple[H
     )
     labelled = data.labelled_by(concepts)
     t1 = time.perf_counter()
-    dynamics = BayesianNN(config.dynamics)
+    dynamics = BayesianNN(replace(config.dynamics, seed=config.seed))
     dynamics.fit(labelled)
     t2 = time.perf_counter()
     counts = np.bincount(labelled.concepts, minlength=len(Concept))
