@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from jenga_core.concepts.concept import Concept
+from jenga_core.concepts.plot import CONCEPT_COLOURS
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import STATE_FIELDS
@@ -181,7 +182,7 @@ def plot_friction_cone(
     for c in Concept:
         mask = rows.concepts == c
         if np.any(mask):
-            ax.scatter(pred[mask, _FY], pred[mask, _FX], s=6, label=f"predicted, {c.label}")
+            ax.scatter(pred[mask, _FY], pred[mask, _FX], s=6, color=CONCEPT_COLOURS[c], label=f"predicted, {c.label}")
     top = max(float(np.max(pred[:, _FX])), float(np.max(rows.next_states[:, _FX])), 0.1)
     fx = np.array([0.0, top])
     ax.plot(cfg.mu * fx, fx, "k-", lw=1)
