@@ -138,10 +138,16 @@ def resolve_model(store: Any, spec: str) -> Path:
     if spec == "shipped":
         return get_settings().shipped_model
     if spec.isdigit():
-        arts = [a for a in store.model_artifacts(int(spec)) if a.kind == "hma/manifest"]
-        if not arts:
+        from jenga_core.store.store import StoreError
+
+        arts = [a for a in store.model_artifacts(int(spec)) if a.kind.startswith("hma/")]
+        if not any(a.kind == "hma/manifest" for a in arts):
             raise SystemExit(f"jenga: run {spec} has no HMA model (is it a finished training run?)")
-        return Path(arts[0].path).parent
+        try:
+            paths = [store.verify_artifact(a) for a in arts]
+        except StoreError as exc:
+            raise SystemExit(f"jenga: {exc}") from exc
+        return paths[0].parent
     path = Path(spec)
     if not path.is_dir():
         raise SystemExit(f"jenga: --model {spec!r} is neither a training run id nor a model folder")

@@ -135,6 +135,14 @@ def _pack_samples(record: PushRecord) -> list[bytes]:
     return [raw[i * size : (i + 1) * size] for i in range(n)]
 
 
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
 def _param_text(value: Any) -> str:
     try:
         return json.dumps(value, sort_keys=True, allow_nan=False)
@@ -375,18 +383,22 @@ class TrialStore:
         (e.g. ``{"runs": [3, 4], "samples": 1800}``)."""
         if not path.is_file():
             raise StoreError(f"model artifact {path} is not a file")
-        digest = hashlib.sha256()
-        with path.open("rb") as fh:
-            for chunk in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(chunk)
+        digest = _sha256(path)
         with self._write, Session(self.engine) as s, s.begin():
             self._require_run(s, run_id)
-            row = db.ModelArtifact(
-                run_id=run_id, kind=kind, path=str(path), sha256=digest.hexdigest(), trained_on=dict(trained_on)
-            )
+            row = db.ModelArtifact(run_id=run_id, kind=kind, path=str(path), sha256=digest, trained_on=dict(trained_on))
             s.add(row)
             s.flush()
             return row.id
+
+    def verify_artifact(self, artifact: db.ModelArtifact) -> Path:
+        """The artifact's file, after checking it is there and its SHA-256 is the recorded one."""
+        path = Path(artifact.path)
+        if not path.is_file():
+            raise StoreError(f"model artifact {path} of run {artifact.run_id} is missing")
+        if _sha256(path) != artifact.sha256:
+            raise StoreError(f"model artifact {path} of run {artifact.run_id} changed since it was recorded")
+        return path
 
     def model_artifacts(self, run_id: int) -> list[db.ModelArtifact]:
         with Session(self.engine, expire_on_commit=False) as s:

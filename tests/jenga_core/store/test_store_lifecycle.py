@@ -45,3 +45,19 @@ def test_beliefs_of_a_push_are_written_together_or_not_at_all(tmp_path: Path) ->
     with store.engine.connect() as conn:
         rows = conn.execute(select(func.count()).select_from(db.Belief)).scalar_one()
     assert rows == 3
+
+
+def test_a_model_artifact_is_checked_against_its_recorded_hash(tmp_path: Path) -> None:
+    store = TrialStore.open(f"sqlite:///{tmp_path / 'j.db'}")
+    run = store.open_run(db.RunKind.TRAINING, {})
+    model = tmp_path / "dynamics.npz"
+    model.write_bytes(b"weights")
+    store.add_model_artifact(run, "hma/dynamics", model, {"samples": 1})
+    (artifact,) = store.model_artifacts(run)
+    assert store.verify_artifact(artifact) == model
+    model.write_bytes(b"weights, edited")
+    with pytest.raises(StoreError, match="changed since it was recorded"):
+        store.verify_artifact(artifact)
+    model.unlink()
+    with pytest.raises(StoreError, match="missing"):
+        store.verify_artifact(artifact)
