@@ -232,9 +232,11 @@ class BayesianNN:
             "input_names": list(INPUT_NAMES),
             "standardisation": {k: v.tolist() for k, v in asdict(self._scaling).items()},
         }
-        if self.diagnostics is not None:
-            meta["fit"] = {"seconds": self.diagnostics.seconds, "rows": self.diagnostics.rows}
         arrays = {f"w{i + 1}": w for i, w in enumerate(self._weights.weights)}
+        if self.diagnostics is not None:
+            d = self.diagnostics
+            meta["fit"] = {"seconds": d.seconds, "rows": d.rows, "minibatch": d.minibatch}
+            arrays["elbo"] = np.asarray(d.elbo, dtype=np.float32)
         arrays |= {f"b{i + 1}": b for i, b in enumerate(self._weights.biases)}
         arrays |= {"metadata": np.array(json.dumps(meta)), "noise": self._weights.noise}
         savez: Callable[..., None] = np.savez
@@ -286,6 +288,15 @@ class BayesianNN:
         model = cls(config=config)
         model._scaling = scaling
         model._set_weights(weights)
+        fit = meta.get("fit")
+        if isinstance(fit, dict):
+            rows = int(fit.get("rows", 0))
+            model.diagnostics = FitDiagnostics(
+                elbo=arrays["elbo"].astype(float) if "elbo" in arrays else np.zeros(0),
+                seconds=float(fit.get("seconds", float("nan"))),
+                rows=rows,
+                minibatch=bool(fit.get("minibatch", rows > config.minibatch_size)),
+            )
         return model
 
 

@@ -66,7 +66,7 @@ def test_the_concept_decides_motion_and_force(fitted: BayesianNN, held_out: Tran
     assert np.median(stuck.mean[:, FX] - easy.mean[:, FX]) > 0.2
 
 
-def test_fit_diagnostics(fitted: BayesianNN) -> None:
+def test_fit_diagnostics(fitted: BayesianNN, tmp_path: Path) -> None:
     diag = fitted.diagnostics
     assert diag is not None
     assert diag.elbo.shape == (3000,)
@@ -74,6 +74,10 @@ def test_fit_diagnostics(fitted: BayesianNN) -> None:
     assert diag.elbo[-300:].mean() > diag.elbo[:300].mean()
     assert diag.seconds > 0.0
     assert not diag.minibatch
+    fitted.save(tmp_path / "m.npz")
+    back = BayesianNN.load(tmp_path / "m.npz").diagnostics
+    assert back is not None and (back.seconds, back.rows, back.minibatch) == (diag.seconds, diag.rows, False)
+    np.testing.assert_allclose(back.elbo, diag.elbo, rtol=1e-6)
 
 
 def test_passes_the_model_checker(train: TransitionSet, tmp_path: Path) -> None:
