@@ -154,15 +154,15 @@ def resolve_model(store: Any, spec: str) -> Path:
     return path
 
 
-def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None) -> Any:
+def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None, engine: str = "window") -> Any:
     import numpy as np
 
     from jenga_core.control.hma import HMAConfig, HMAController
-    from jenga_core.inference.exact import ExactInference
+    from jenga_core.inference.exact import ExactInference, FilteredInference
     from jenga_core.models.hma import HMAModel
 
     model = HMAModel.load(folder)
-    inference = ExactInference(model.dynamics)
+    inference = ExactInference(model.dynamics) if engine == "window" else FilteredInference(model.dynamics)
     noise_seed, mpc_seed = np.random.SeedSequence(seed).spawn(2)  # independent streams
     rng = np.random.default_rng(noise_seed) if noise else None
     base = hma or HMAConfig()
@@ -199,15 +199,16 @@ def cmd_play(args: argparse.Namespace) -> int:
         "observation_noise": args.noise,
         "config": asdict(config),
         "controller": asdict(hma),
+        "inference": args.inference,
     }
-    _load_controller(folder, 0, args.noise, hma)  # fail before a run is opened if the model is bad
+    _load_controller(folder, 0, args.noise, hma, args.inference)  # fail before a run is opened if the model is bad
     run_id = store.open_run(RunKind.GAME, params, seed=args.seed, code_version=code_version())
     print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {folder}", file=sys.stderr)
     names = tuple(c.label for c in Concept)
     bar = _progress(args.towers, "playing", "game")
 
     def one(tower_seed: int) -> tuple[GameRecord, int | None]:
-        controller, _ = _load_controller(folder, tower_seed, args.noise, hma)
+        controller, _ = _load_controller(folder, tower_seed, args.noise, hma, args.inference)
         expected = None
         if args.expected_max:
             stats = probe_tower(tower_seed, ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0))
@@ -483,6 +484,12 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--max-pushes", type=_positive_int, default=None)
     p.add_argument("--noise", action="store_true", help="the controller observes with sensor noise")
+    p.add_argument(
+        "--inference",
+        choices=["window", "hmm"],
+        default="window",
+        help="concept inference: the exact engine over a window (default) or the HMM filter over the push",
+    )
     p.add_argument("--retract-threshold", type=float, default=None, help="retract when P(no move) exceeds this")
     p.add_argument("--retract-steps", type=_positive_int, default=None, help="...for this many steps in a row")
     p.add_argument(

@@ -31,7 +31,11 @@ def test_train_records_a_training_run_with_its_model_files(lab: Path) -> None:
     assert shown["kind"] == "training" and shown["status"] == "finished"
 
     played = run_jenga(
-        ["play", "--model", str(run_id), "--towers", "1", "--max-pushes", "2", "--no-expected-max", "--json"], lab
+        [
+            *("play", "--model", str(run_id), "--towers", "1", "--max-pushes", "2"),
+            *("--no-expected-max", "--inference", "hmm", "--json"),
+        ],
+        lab,
     )
     assert played.returncode == 0, played.stderr
     game = one_json_object(played.stdout)
