@@ -386,6 +386,21 @@ def cmd_bench_store(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from server.app import create_app
+
+    settings = get_settings()
+    host = args.host or settings.host
+    port = args.port or settings.port
+    print(
+        f"Jenga Lab on http://{host}:{port} (API /api/v1, OpenAPI /docs), database {settings.database}", file=sys.stderr
+    )
+    uvicorn.run(create_app(settings), host=host, port=port, log_level="info")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jenga", description="Jenga Lab: see, feel, act.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -398,6 +413,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="also write a run file (.json.gz)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_explore)
+
+    p = sub.add_parser("serve", help="the lab server (REST API over the trial database)")
+    p.add_argument("--host", default=None, help="address to bind (default JENGA_HOST, 127.0.0.1)")
+    p.add_argument("--port", type=_positive_int, default=None, help="port (default JENGA_PORT, 8000)")
+    p.set_defaults(func=cmd_serve)
 
     _add_store_commands(sub)
     _add_sim_commands(sub)

@@ -24,6 +24,10 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default=Path("data"))
     mujoco_gl: str = Field(default="egl", pattern="^(egl|osmesa|glfw)$")
     database_url: str | None = None
+    host: str = "127.0.0.1"
+    """``JENGA_HOST``: the address ``jenga serve`` binds (loopback by default)."""
+    port: int = Field(default=8000, ge=1, le=65535)
+    """``JENGA_PORT``: its port."""
     shipped_model: Path = Field(default=Path(__file__).resolve().parent.parent / "data" / "models" / "hma-default")
     """``JENGA_SHIPPED_MODEL``: the small trained HMA model the lab ships (``--model shipped``)."""
 

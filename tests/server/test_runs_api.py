@@ -1,0 +1,77 @@
+"""The runs API over a trial database: filters, order, paging, one run, metrics, artifacts, errors."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from jenga_core.bench.store import synthetic_push
+from jenga_core.sim.blocks import TowerSpec
+from jenga_core.store import schema as db
+from jenga_core.store.store import TrialStore
+from server.app import create_app
+from server.settings import Settings
+
+
+@pytest.fixture
+def client(tmp_path: Path) -> Iterator[tuple[TestClient, dict[str, int]]]:
+    settings = Settings(data_dir=tmp_path)
+    store = TrialStore.open(settings.database)
+    ids: dict[str, int] = {}
+    ids["explore"] = store.open_run(db.RunKind.EXPLORATION, {"towers": 2}, seed=1)
+    tower = store.add_tower(ids["explore"], TowerSpec.sample(0))
+    store.append_push(ids["explore"], tower, 0, synthetic_push(np.random.default_rng(0), 5))
+    store.close_run(ids["explore"], db.RunStatus.FINISHED)
+    ids["train"] = store.open_run(db.RunKind.TRAINING, {"samples": 100}, seed=0)
+    for step, value in enumerate([-50.0, -20.0, -10.0]):
+        store.log_metric(ids["train"], "elbo", value, step, db.StepKind.ITERATION)
+    model = tmp_path / "dynamics.npz"
+    model.write_bytes(b"weights")
+    store.add_model_artifact(ids["train"], "hma/dynamics", model, {"samples": 100})
+    store.close_run(ids["train"], db.RunStatus.FINISHED)
+    ids["failed"] = store.open_run(db.RunKind.TRAINING, {"samples": 200}, seed=0)
+    store.close_run(ids["failed"], db.RunStatus.FAILED, "ValueError: no data")
+    store.close()
+    with TestClient(create_app(settings)) as c:
+        yield c, ids
+
+
+def test_runs_are_listed_newest_first_and_filtered(client: tuple[TestClient, dict[str, int]]) -> None:
+    c, ids = client
+    page = c.get("/api/v1/runs").json()
+    assert [r["id"] for r in page["runs"]] == [ids["failed"], ids["train"], ids["explore"]]
+    oldest = c.get("/api/v1/runs", params={"order": "oldest", "limit": 2}).json()
+    assert [r["id"] for r in oldest["runs"]] == [ids["explore"], ids["train"]]
+    assert [r["id"] for r in c.get("/api/v1/runs", params={"offset": 2}).json()["runs"]] == [ids["explore"]]
+    training = c.get("/api/v1/runs", params={"kind": "training", "status": "finished"}).json()["runs"]
+    assert [r["id"] for r in training] == [ids["train"]]
+    by_param = c.get("/api/v1/runs", params={"param": "samples=200"}).json()["runs"]
+    assert [r["id"] for r in by_param] == [ids["failed"]] and by_param[0]["error"] == "ValueError: no data"
+
+
+def test_one_run_its_metrics_and_artifacts(client: tuple[TestClient, dict[str, int]]) -> None:
+    c, ids = client
+    run = c.get(f"/api/v1/runs/{ids['train']}").json()
+    assert run["kind"] == "training" and run["params"] == {"samples": 100} and run["seed"] == 0
+    elbo = c.get(f"/api/v1/runs/{ids['train']}/metrics/elbo").json()
+    assert [p["value"] for p in elbo["points"]] == [-50.0, -20.0, -10.0]
+    (art,) = c.get(f"/api/v1/runs/{ids['train']}/artifacts").json()
+    assert art["kind"] == "hma/dynamics" and len(art["sha256"]) == 64 and "path" not in art
+
+
+def test_bad_requests_get_a_4xx_that_says_what_was_wrong(client: tuple[TestClient, dict[str, int]]) -> None:
+    c, _ = client
+    missing = c.get("/api/v1/runs/999")
+    assert missing.status_code == 404 and "999" in missing.json()["detail"]
+    assert c.get("/api/v1/runs/999/metrics/elbo").status_code == 404
+    assert c.get("/api/v1/runs/999/artifacts").status_code == 404
+    assert c.get("/api/v1/runs", params={"kind": "party"}).status_code == 422
+    assert c.get("/api/v1/runs", params={"limit": 0}).status_code == 422
+    bad_param = c.get("/api/v1/runs", params={"param": "nokey"})
+    assert bad_param.status_code == 422 and "KEY=VALUE" in bad_param.json()["detail"]
+    assert c.get("/docs").status_code == 200
+    assert c.get("/openapi.json").json()["info"]["title"] == "Jenga Lab"
