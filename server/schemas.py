@@ -60,3 +60,32 @@ class ArtifactOut(BaseModel):
     sha256: str
     trained_on: dict[str, Any]
     created_at: dt.datetime
+
+
+class SamplePage(BaseModel):
+    """A page of a run's samples as columns; ``state``/``next_state`` rows follow
+    ``state_fields``, ``action`` rows ``action_fields`` (SI units, push frame)."""
+
+    run_id: int
+    offset: int
+    limit: int
+    state_fields: list[str]
+    action_fields: list[str]
+    push_id: list[int]
+    step: list[int]
+    time: list[float]
+    state: list[list[float]]
+    action: list[list[float]]
+    next_state: list[list[float]]
+
+
+class ExtractionOut(BaseModel):
+    """One extract/place of a run, in order: the block, how it ended, where it went."""
+
+    tower_id: int
+    layer: int
+    position: int
+    end: str
+    slot: tuple[int, int] | None
+    perturbation: float
+    placement_error: float | None

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import Engine, and_, bindparam, func, insert, select, update
+from sqlalchemy import Engine, and_, bindparam, delete, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from jenga_core.primitives.records import (
@@ -391,6 +391,18 @@ class TrialStore:
             s.flush()
             return row.id
 
+    def delete_run(self, run_id: int) -> None:
+        """Delete a run that is not running, with everything it recorded, in one transaction
+        (its model files on disk are left alone)."""
+        with self._write, Session(self.engine) as s, s.begin():
+            run = self._require_run(s, run_id)
+            if run.status in (db.RunStatus.RUNNING, db.RunStatus.QUEUED):
+                raise StoreError(f"run {run_id} is {run.status.value}: cancel it before deleting it")
+            for table in (db.Belief, db.Metric, db.ModelArtifact, db.Game, db.Sample, db.Extraction, db.Push):
+                s.execute(delete(table).where(table.run_id == run_id))
+            s.execute(delete(db.Tower).where(db.Tower.run_id == run_id))
+            s.delete(run)
+
     def verify_artifact(self, artifact: db.ModelArtifact) -> Path:
         """The artifact's file, after checking it is there and its SHA-256 is the recorded one."""
         path = Path(artifact.path)
@@ -505,9 +517,12 @@ class TrialStore:
             self._require_run(s, run_id)
             return int(s.scalar(select(func.count()).select_from(db.Sample).where(db.Sample.run_id == run_id)) or 0)
 
-    def run_samples(self, run_ids: int | Iterable[int]) -> SampleArrays:
-        """The samples of one run or several, as arrays, in write order (run, push, step)."""
+    def run_samples(self, run_ids: int | Iterable[int], *, offset: int = 0, limit: int | None = None) -> SampleArrays:
+        """The samples of one run or several, as arrays, in write order (run, push, step);
+        ``offset`` and ``limit`` page through them."""
         ids = [int(run_ids)] if isinstance(run_ids, int) else [int(r) for r in run_ids]
+        if offset < 0 or (limit is not None and limit < 1):
+            raise StoreError(f"offset must be >= 0 and limit >= 1, got {offset} and {limit}")
         with Session(self.engine) as s:
             for rid in ids:
                 self._require_run(s, rid)
@@ -515,6 +530,8 @@ class TrialStore:
             select(db.Sample.run_id, db.Sample.push_id, db.Sample.step, db.Sample.time, db.Sample.data)
             .where(db.Sample.run_id.in_(ids))
             .order_by(db.Sample.run_id, db.Sample.push_id, db.Sample.step)
+            .offset(offset)
+            .limit(limit)
         )
         # Plain DB-API rows: SQLAlchemy's row processing would cost more than the query here.
         sql = str(stmt.compile(dialect=self.engine.dialect, compile_kwargs={"literal_binds": True}))

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import func, select
 
 from jenga_core.bench.store import synthetic_push
 from jenga_core.sim.blocks import TowerSpec
@@ -75,3 +76,31 @@ def test_bad_requests_get_a_4xx_that_says_what_was_wrong(client: tuple[TestClien
     assert bad_param.status_code == 422 and "KEY=VALUE" in bad_param.json()["detail"]
     assert c.get("/docs").status_code == 200
     assert c.get("/openapi.json").json()["info"]["title"] == "Jenga Lab"
+
+
+def test_samples_are_paged_as_named_columns(client: tuple[TestClient, dict[str, int]]) -> None:
+    c, ids = client
+    page = c.get(f"/api/v1/runs/{ids['explore']}/samples", params={"offset": 1, "limit": 3}).json()
+    assert page["step"] == [1, 2, 3]
+    assert page["state_fields"][0] == "q_x" and len(page["state"][0]) == 9 and len(page["action"][0]) == 3
+    assert c.get(f"/api/v1/runs/{ids['explore']}/samples", params={"offset": 5}).json()["step"] == []
+    assert c.get(f"/api/v1/runs/{ids['explore']}/extractions").json() == []
+    assert c.get("/api/v1/runs/999/samples").status_code == 404
+
+
+def test_a_run_is_deleted_with_what_it_recorded_but_not_while_running(
+    client: tuple[TestClient, dict[str, int]], tmp_path: Path
+) -> None:
+    c, ids = client
+    assert c.delete(f"/api/v1/runs/{ids['explore']}").status_code == 204
+    assert c.get(f"/api/v1/runs/{ids['explore']}").status_code == 404
+    assert c.delete(f"/api/v1/runs/{ids['explore']}").status_code == 404
+    store = TrialStore.open(Settings(data_dir=tmp_path).database)
+    with store.engine.connect() as conn:
+        for table in (db.Sample, db.Push, db.Tower, db.Param):
+            left = conn.execute(select(func.count()).select_from(table).where(table.run_id == ids["explore"]))
+            assert left.scalar_one() == 0, table.__tablename__
+    running = store.open_run(db.RunKind.GAME, {})
+    refused = c.delete(f"/api/v1/runs/{running}")
+    assert refused.status_code == 409 and "running" in refused.json()["detail"]
+    assert c.get("/api/v1/runs").json()["runs"][0]["id"] == running

@@ -6,14 +6,25 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, HTTPException, Query, Response
 
+from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
-from jenga_core.store.store import UnknownRunError
+from jenga_core.store.store import StoreError, UnknownRunError
 from server.deps import StoreDep
-from server.schemas import ArtifactOut, ErrorOut, MetricHistory, MetricPoint, RunOut, RunPage
+from server.schemas import (
+    ArtifactOut,
+    ErrorOut,
+    ExtractionOut,
+    MetricHistory,
+    MetricPoint,
+    RunOut,
+    RunPage,
+    SamplePage,
+)
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 
@@ -86,3 +97,67 @@ def get_artifacts(store: StoreDep, run_id: int) -> list[ArtifactOut]:
         ArtifactOut(id=a.id, kind=a.kind, sha256=a.sha256, trained_on=a.trained_on, created_at=a.created_at)
         for a in arts
     ]
+
+
+@router.get("/{run_id}/samples", response_model=SamplePage, responses=_NOT_FOUND)
+def get_samples(
+    store: StoreDep,
+    run_id: int,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
+) -> SamplePage:
+    """A page of the run's samples in recorded order (push, step)."""
+    try:
+        a = store.run_samples(run_id, offset=offset, limit=limit)
+    except UnknownRunError as exc:
+        raise HTTPException(404, str(exc)) from exc
+    return SamplePage(
+        run_id=run_id,
+        offset=offset,
+        limit=limit,
+        state_fields=list(STATE_FIELDS),
+        action_fields=list(ACTION_FIELDS),
+        push_id=a.push_id.tolist(),
+        step=a.step.tolist(),
+        time=a.time.tolist(),
+        state=a.state.tolist(),
+        action=a.action.tolist(),
+        next_state=a.next_state.tolist(),
+    )
+
+
+@router.get("/{run_id}/extractions", response_model=list[ExtractionOut], responses=_NOT_FOUND)
+def get_extractions(store: StoreDep, run_id: int) -> list[ExtractionOut]:
+    try:
+        towers = store.tower_outcomes(run_id)
+    except UnknownRunError as exc:
+        raise HTTPException(404, str(exc)) from exc
+    return [
+        ExtractionOut(
+            tower_id=t.tower_id,
+            layer=e.layer,
+            position=e.position,
+            end=e.end.value,
+            slot=e.slot,
+            perturbation=e.perturbation,
+            placement_error=None if math.isnan(e.placement_error) else e.placement_error,
+        )
+        for t in towers
+        for e in t.extractions
+    ]
+
+
+@router.delete(
+    "/{run_id}",
+    status_code=204,
+    responses={**_NOT_FOUND, 409: {"model": ErrorOut, "description": "the run is still running"}},
+)
+def delete_run(store: StoreDep, run_id: int) -> Response:
+    """Delete a finished, failed, cancelled or interrupted run and all it recorded."""
+    try:
+        store.delete_run(run_id)
+    except UnknownRunError as exc:
+        raise HTTPException(404, str(exc)) from exc
+    except StoreError as exc:
+        raise HTTPException(409, str(exc)) from exc
+    return Response(status_code=204)
