@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import Engine, and_, bindparam, delete, func, insert, select, update
+from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, select, update
 from sqlalchemy.orm import Session
 
 from jenga_core.primitives.records import (
@@ -530,9 +530,12 @@ class TrialStore:
             select(db.Sample.run_id, db.Sample.push_id, db.Sample.step, db.Sample.time, db.Sample.data)
             .where(db.Sample.run_id.in_(ids))
             .order_by(db.Sample.run_id, db.Sample.push_id, db.Sample.step)
-            .offset(offset)
-            .limit(limit)
         )
+        if limit is not None or offset:
+            # literal LIMIT and OFFSET: the statement is compiled with literal binds below
+            stmt = stmt.limit(literal_column(str(limit if limit is not None else 2**62))).offset(
+                literal_column(str(offset))
+            )
         # Plain DB-API rows: SQLAlchemy's row processing would cost more than the query here.
         sql = str(stmt.compile(dialect=self.engine.dialect, compile_kwargs={"literal_binds": True}))
         gc_was_on = gc.isenabled()
