@@ -154,20 +154,19 @@ def resolve_model(store: Any, spec: str) -> Path:
     return path
 
 
-def _load_controller(folder: Path, seed: int, noise: bool, hma: Any = None, engine: str = "window") -> Any:
+def _controller(model: Any, seed: int, noise: bool, hma: Any = None, engine: str = "window") -> Any:
+    """An HMA controller of one game over a loaded model (its BNN is read-only: games share it)."""
     import numpy as np
 
     from jenga_core.control.hma import HMAConfig, HMAController
     from jenga_core.inference.exact import ExactInference, FilteredInference
-    from jenga_core.models.hma import HMAModel
 
-    model = HMAModel.load(folder)
     inference = ExactInference(model.dynamics) if engine == "window" else FilteredInference(model.dynamics)
     noise_seed, mpc_seed = np.random.SeedSequence(seed).spawn(2)  # independent streams
     rng = np.random.default_rng(noise_seed) if noise else None
     base = hma or HMAConfig()
     config = replace(base, mpc=replace(base.mpc, seed=int(mpc_seed.generate_state(1)[0])))
-    return HMAController(model.dynamics, inference, config, noise_rng=rng), model
+    return HMAController(model.dynamics, inference, config, noise_rng=rng)
 
 
 def cmd_play(args: argparse.Namespace) -> int:
@@ -177,6 +176,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     from jenga_core.game.exploration import tower_seeds
     from jenga_core.game.movability import ProbeConfig, probe_tower
     from jenga_core.game.play import GameRecord, PlayConfig, play_game
+    from jenga_core.models.hma import HMAModel
     from jenga_core.store.recording import GameRecorder
     from jenga_core.store.schema import RunKind
 
@@ -201,14 +201,17 @@ def cmd_play(args: argparse.Namespace) -> int:
         "controller": asdict(hma),
         "inference": args.inference,
     }
-    _load_controller(folder, 0, args.noise, hma, args.inference)  # fail before a run is opened if the model is bad
+    try:
+        model = HMAModel.load(folder)  # before a run is opened: a bad model records nothing
+    except ValueError as exc:
+        raise SystemExit(f"jenga: {exc}") from exc
     run_id = store.open_run(RunKind.GAME, params, seed=args.seed, code_version=code_version())
     print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {folder}", file=sys.stderr)
     names = tuple(c.label for c in Concept)
     bar = _progress(args.towers, "playing", "game")
 
     def one(tower_seed: int) -> tuple[GameRecord, int | None]:
-        controller, _ = _load_controller(folder, tower_seed, args.noise, hma, args.inference)
+        controller = _controller(model, tower_seed, args.noise, hma, args.inference)
         expected = None
         if args.expected_max:
             stats = probe_tower(tower_seed, ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0))
@@ -368,10 +371,11 @@ def cmd_figures(args: argparse.Namespace) -> int:
     folder = resolve_model(store, args.model)
     model = HMAModel.load(folder)
     data, runs = _transitions(store, args.runs, None)
-    labelled = data.labelled_by(model.concepts)
+    features = data.features()
+    labelled = data.with_concepts(model.concepts.classify(features))
     out = args.out or get_settings().data_dir / "figures" / folder.name
     out.mkdir(parents=True, exist_ok=True)
-    plot_concepts(model.concepts, data.features(), out / "fig3_concepts.png")
+    plot_concepts(model.concepts, features, out / "fig3_concepts.png")
     cone = plot_friction_cone(model.dynamics, labelled, out / "fig4a_friction_cone.png")
     resistance = plot_resistance_height(model.dynamics, labelled, out / "fig4b_resistance_height.png")
     stuck, easy = example_pushes(args.seed)

@@ -88,8 +88,9 @@ def rao_blackwell(pi_draws: np.ndarray, log_likelihood: np.ndarray) -> np.ndarra
 class MCMCInference:
     """The shared model's posterior by NUTS over the concept weights (a :class:`ConceptInference`).
 
-    The PyMC model and its compiled NUTS step are built on the first update (30-45 s the first
-    time PyTensor compiles them on a machine, then cached on disk) and reused.
+    The PyMC model is built on the first update and reused; nutpie compiles it once, and PyMC's
+    own NUTS step is built only when ``sampler="pymc"`` (30-45 s the first time PyTensor
+    compiles it on a machine, then cached on disk).
     """
 
     def __init__(
@@ -101,10 +102,11 @@ class MCMCInference:
         self.config = config if config is not None else InferenceConfig()
         self.mcmc_config = mcmc_config if mcmc_config is not None else MCMCConfig()
         self._obs_std = self.config.observation_std()
-        self._graph: tuple[Any, Any] | None = None  # (pm.Model, NUTS step), built on first use
+        self._model: Any = None  # the pm.Model, built on first use
+        self._step: Any = None  # PyMC's NUTS step (sampler "pymc" only), built on first use
         self._compiled: Any = None  # nutpie's compiled model, built on first use
 
-    def _build(self) -> tuple[Any, Any]:
+    def _build(self) -> Any:
         import pymc as pm  # noqa: PLC0415 - PyMC takes seconds to import; only this engine needs it
         import pytensor.tensor as pt  # noqa: PLC0415 - as above
 
@@ -112,8 +114,7 @@ class MCMCInference:
             log_lik = pm.Data("log_likelihood", np.zeros(N_CONCEPTS))
             pi = pm.Dirichlet("pi", a=np.full(N_CONCEPTS, self.config.concentration / N_CONCEPTS))
             pm.Potential("observations", pm.math.logsumexp(pt.log(pi) + log_lik))
-            step = pm.NUTS(vars=[pi], target_accept=self.mcmc_config.target_accept)
-        return pymc_model, step
+        return pymc_model
 
     def sample_weights(self, log_likelihood: np.ndarray, seed: int) -> np.ndarray:
         """Posterior draws of the concept weights ``pi`` (chains * draws, 4) given ``L_c`` (4,)."""
@@ -122,14 +123,18 @@ class MCMCInference:
         log_likelihood = np.asarray(log_likelihood, dtype=float).reshape(N_CONCEPTS)
         if not np.isfinite(log_likelihood).all():
             raise ValueError(f"log-likelihoods must be finite, got {log_likelihood.tolist()}")
-        if self._graph is None:
-            self._graph = self._build()
-        pymc_model, step = self._graph
+        if self._model is None:
+            self._model = self._build()
+        pymc_model = self._model
         cfg = self.mcmc_config
         # Only differences between concepts matter: shift so the largest is 0.
         shifted = log_likelihood - log_likelihood.max()
         if cfg.sampler == "nutpie":
             return self._sample_nutpie(pymc_model, shifted, seed)
+        if self._step is None:  # PyMC's NUTS compiles its own functions: only when it samples
+            with pymc_model:
+                self._step = pm.NUTS(target_accept=cfg.target_accept)
+        step = self._step
         pm.set_data({"log_likelihood": shifted}, model=pymc_model)
         trace = pm.sample(
             draws=cfg.draws,

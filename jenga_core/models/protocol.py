@@ -30,6 +30,12 @@ class StatePrediction:
     mean: np.ndarray
     std: np.ndarray
 
+    def sample(self, rng: np.random.Generator, n_samples: int = 1) -> np.ndarray:
+        """Draws from the distribution, shape (n_samples, n, 9)."""
+        if n_samples < 1:
+            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        return self.mean + self.std * rng.standard_normal((n_samples, *self.mean.shape))
+
     def log_likelihood(self, observed: np.ndarray, extra_var: np.ndarray | float = 0.0) -> np.ndarray:
         """Log density of ``observed`` (n, 9) per row, (n,); ``extra_var`` (9,) or scalar is added
         to the predictive variance (observation noise)."""

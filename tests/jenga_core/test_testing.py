@@ -68,7 +68,7 @@ class LinearToy:
         n_samples: int = 1,
     ) -> np.ndarray:
         p = self.predict(states, actions, concepts)
-        return p.mean + p.std * rng.standard_normal((n_samples, *p.mean.shape))
+        return p.sample(rng, n_samples)
 
     def save(self, path: Path) -> None:
         assert self.coef is not None and self.sd is not None

@@ -76,7 +76,7 @@ class ToyModel:
         n_samples: int = 1,
     ) -> np.ndarray:
         pred = self.predict(states, actions, concepts)
-        return pred.mean + pred.std * rng.normal(0.0, 1.0, (n_samples, *pred.mean.shape))
+        return pred.sample(rng, n_samples)
 
     def save(self, path: Path) -> None:
         raise NotImplementedError("the toy model has nothing to save")

@@ -72,7 +72,7 @@ class ToyConceptModel:
         n_samples: int = 1,
     ) -> np.ndarray:
         pred = self.predict(states, actions, concepts)
-        return pred.mean + pred.std * rng.standard_normal((n_samples, *pred.mean.shape))
+        return pred.sample(rng, n_samples)
 
     def save(self, path: Path) -> None:
         raise NotImplementedError("the toy model is fixed")
