@@ -265,63 +265,45 @@ def cmd_figures(args: argparse.Namespace) -> int:
     """The paper's Fig. 3 (concepts), Fig. 4 (friction cone; resistance against height) and
     Fig. 5 (belief over a stuck and an easy push) for a trained model, as PNGs."""
     _prepare_gl()
-    import numpy as np
-
-    from jenga_core.bench.inference import noisy_buffer
-    from jenga_core.concepts.concept import Concept
-    from jenga_core.concepts.plot import plot_concepts
-    from jenga_core.game.movability import example_pushes
-    from jenga_core.inference.belief import InferenceConfig
-    from jenga_core.inference.exact import ExactInference
-    from jenga_core.inference.plot import belief_trace, plot_belief_evolution
+    from jenga_core.experiments.figures import analysis_figures
     from jenga_core.models.hma import HMAModel
-    from jenga_core.models.physics_checks import plot_friction_cone, plot_resistance_height
-    from jenga_core.models.transitions import TransitionSet
 
     store = open_store()
     folder = resolve_model(store, args.model)
     model = HMAModel.load(folder)
     data, runs = _transitions(store, args.runs, None)
-    features = data.features()
-    labelled = data.with_concepts(model.concepts.classify(features))
     out = args.out or get_settings().data_dir / "figures" / folder.name
-    out.mkdir(parents=True, exist_ok=True)
-    plot_concepts(model.concepts, features, out / "fig3_concepts.png")
-    cone = plot_friction_cone(model.dynamics, labelled, out / "fig4a_friction_cone.png")
-    resistance = plot_resistance_height(model.dynamics, labelled, out / "fig4b_resistance_height.png")
-    stuck, easy = example_pushes(args.seed)
-    config = InferenceConfig()
-    rng = np.random.default_rng(args.seed)
-    buffers = {
-        name: noisy_buffer(TransitionSet.from_pushes([record]), config.observation_std(), rng)
-        for name, record in (("stuck block", stuck), ("easy block", easy))
-    }
-    engine = ExactInference(model.dynamics, config)
-    plot_belief_evolution(buffers, engine, model.dynamics, out / "fig5_beliefs.png")
-    final = {name: belief_trace(engine, b)[-1] for name, b in buffers.items()}
+    figures = analysis_figures(model, data, out, args.seed)
+    cone, resistance = figures.friction_cone, figures.resistance_height
     doc = {
         "model": str(folder),
         "exploration_runs": runs,
         "folder": str(out),
-        "friction_cone": asdict(cone),
-        "resistance_height": asdict(resistance),
-        "final_beliefs": {name: {c.label: float(p[int(c)]) for c in Concept} for name, p in final.items()},
+        "files": {name: str(path) for name, path in figures.files.items()},
+        "skipped": figures.skipped,
+        "friction_cone": asdict(cone) if cone is not None else None,
+        "resistance_height": asdict(resistance) if resistance is not None else None,
+        "final_beliefs": figures.final_beliefs,
     }
     if args.json:
         _emit_json(doc)
         return 0
     print(f"figures of {folder} in {out}")
-    print(
-        f"  Fig. 4A: {cone.inside:.1%} of predicted forces inside the friction cone (mu {cone.mu}, "
-        f"tolerance {cone.tolerance} N); measured {cone.measured_inside:.1%}"
-    )
-    print(
-        f"  Fig. 4B: resistance against height: predicted slope {resistance.slope:.2f} N/m "
-        f"(rank correlation {resistance.rank_correlation:+.2f}); measured {resistance.measured_slope:.2f} N/m "
-        f"({resistance.measured_rank_correlation:+.2f})"
-    )
-    for name, p in final.items():
-        print(f"  Fig. 5: {name}: final belief " + ", ".join(f"{c.label} {p[int(c)]:.2f}" for c in Concept))
+    if cone is not None:
+        print(
+            f"  Fig. 4A: {cone.inside:.1%} of predicted forces inside the friction cone (mu {cone.mu}, "
+            f"tolerance {cone.tolerance} N); measured {cone.measured_inside:.1%}"
+        )
+    if resistance is not None:
+        print(
+            f"  Fig. 4B: resistance against height: predicted slope {resistance.slope:.2f} N/m "
+            f"(rank correlation {resistance.rank_correlation:+.2f}); measured {resistance.measured_slope:.2f} N/m "
+            f"({resistance.measured_rank_correlation:+.2f})"
+        )
+    for name, p in figures.final_beliefs.items():
+        print(f"  Fig. 5: {name}: final belief " + ", ".join(f"{label} {v:.2f}" for label, v in p.items()))
+    for name, why in figures.skipped.items():
+        print(f"  {name} left out: {why}")
     return 0
 
 
@@ -391,6 +373,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         curve, results = evaluation.run(monitor)
     finally:
         monitor.close()
+    figures = evaluation.figures
+    shown = {name: str(path) for name, path in figures.files.items()} if figures else {}
+    left_out = figures.skipped if figures else {}
     doc = {
         "run_id": run_id,
         "expected_max": curve.expected_max,
@@ -399,6 +384,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "cells": len(results),
         "csv": str(settings.data_dir / "evaluations" / f"run-{run_id}" / "curve.csv"),
         "png": str(settings.data_dir / "evaluations" / f"run-{run_id}" / "curve.png"),
+        "figures": shown,
+        "figures_left_out": left_out,
     }
     if args.json:
         _emit_json(doc)
@@ -409,6 +396,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"  {method:12s} {p.budget:7d} samples  {p.mean:5.2f}  [{p.ci_low:5.2f}, {p.ci_high:5.2f}]")
     print(f"  samples to 90% of the maximum: {curve.samples_to_90}")
     print(f"  {doc['csv']}\n  {doc['png']}")
+    for name, path in shown.items():
+        print(f"  {name}: {path}")
+    for name, why in left_out.items():
+        print(f"  {name} left out: {why}")
     return 0
 
 

@@ -57,6 +57,7 @@ class ArtifactOut(BaseModel):
 
     id: int
     kind: str
+    media_type: str = Field(description="the file's type, from its name: image/png, text/csv, ...")
     sha256: str
     trained_on: dict[str, Any]
     created_at: dt.datetime

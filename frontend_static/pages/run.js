@@ -473,7 +473,7 @@ export function render(root, route, lab) {
       if (stopped) return;
       const canFetch = lab.schemas.has(ARTIFACT_FILE_PATH);
       const fileUrl = (a) => `${API}/runs/${run.id}/artifacts/${a.id}`;
-      const plots = arts.filter((a) => /^(plot|figure)/.test(a.kind));
+      const plots = arts.filter((a) => (a.media_type || "").startsWith("image/"));
       fill(
         slot,
         table(

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jenga_core.inference.belief import ConceptInference, InferenceConfig, PushBuffer
+from jenga_core.inference.belief import ConceptInference, InferenceConfig, PushBuffer, noisy_buffer
 from jenga_core.inference.exact import ExactInference
 from jenga_core.inference.mcmc import MCMCConfig, MCMCInference
 from jenga_core.models.protocol import DynamicsModel
@@ -43,22 +43,6 @@ class InferenceBench:
     tv_mean: float
     tv_max: float
     argmax_agreement: float
-
-
-def noisy_buffer(push: TransitionSet, obs_std: np.ndarray, rng: np.random.Generator) -> PushBuffer:
-    """The buffer a robot would see for one recorded push (its rows in step order): every
-    observed state is the recorded state plus Gaussian noise of ``obs_std`` (9,)."""
-    if len(push) == 0:
-        raise ValueError("noisy_buffer needs a push with at least one transition")
-    if len(np.unique(push.push)) != 1:
-        raise ValueError("noisy_buffer needs the rows of exactly one push")
-    order = np.argsort(push.step, kind="stable")
-    states = np.concatenate([push.states[order[:1]], push.next_states[order]])
-    observed = states + obs_std * rng.standard_normal(states.shape)
-    buffer = PushBuffer(observed[0])
-    for action, y in zip(push.actions[order], observed[1:], strict=True):
-        buffer.append(action, y)
-    return buffer
 
 
 def pick_pushes(

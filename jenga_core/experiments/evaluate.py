@@ -8,8 +8,10 @@ one *pool* of new towers up to the largest budget (an exploration run); a cell t
 learning curve. PPO learns by its own interaction with new towers, ``budget`` samples of it.
 Cells run on a process pool by default, or on a Ray cluster (``ray_address``): the same
 function with the same seeds either way, so the same results. Everything is recorded: the
-evaluation run holds the curve (metrics ``score/<method>`` at step = budget), its CSV and PNG;
-pools and each cell's games are its child runs (parameter ``evaluation_run``).
+evaluation run holds the curve (metrics ``score/<method>`` at step = budget), its CSV and PNG,
+and the analysis figures (Figs. 3 to 5 of the HMA cell trained on the most samples, Fig. 6 a
+push it controlled); pools and each cell's games are its child runs (parameter
+``evaluation_run``), an HMA cell's game run with its model.
 """
 
 from __future__ import annotations
@@ -35,13 +37,15 @@ from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig
 from jenga_core.control.mpc import MPCConfig, MPCPolicy
 from jenga_core.control.plot import plot_controlled_push
+from jenga_core.experiments.figures import AnalysisFigures, analysis_figures
 from jenga_core.experiments.monitor import Monitor, QuietMonitor, check_stop
-from jenga_core.experiments.play import PLAY_SEED, controller_for, mean_ci95
+from jenga_core.experiments.play import PLAY_SEED, controller_for, mean_ci95, run_model_folder
+from jenga_core.experiments.train import MODEL_ARTIFACTS
 from jenga_core.game.exploration import ExplorationConfig, explore_tower, tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.play import GameController, PlayConfig, PolicyController, play_game
 from jenga_core.models.bnn import BNNConfig
-from jenga_core.models.hma import TrainConfig, train_hma
+from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.store.recording import GameRecorder, StoreRecorder
 from jenga_core.store.schema import RunKind, SessionKind, StepKind
@@ -214,6 +218,23 @@ ControllerFactory = Callable[[int], GameController]
 """A controller for one game, given the tower's seed (controllers hold per-game state)."""
 
 
+def fit_hma(data: TransitionSet | None, seed: int, config: EvaluateConfig) -> HMAModel:
+    """HMA's concepts and BNN learnt from ``data`` (ADVI for ``config.bnn_iterations``)."""
+    if data is None:
+        raise ValueError("HMA learns from exploration data")
+    dyn = BNNConfig(seed=seed)
+    if config.bnn_iterations is not None:
+        dyn = replace(dyn, iterations=config.bnn_iterations)
+    model, _ = train_hma(data, TrainConfig(dynamics=dyn, seed=seed))
+    return model
+
+
+def hma_controllers(model: HMAModel, seed: int) -> ControllerFactory:
+    """HMA's belief-aware controllers over ``model``, one a game, seeded by the tower and ``seed``."""
+    hma = HMAConfig()
+    return lambda tower_seed: controller_for(model, tower_seed ^ seed, noise=False, config=hma)
+
+
 def fit_method(
     method: str, data: TransitionSet | None, budget: int, seed: int, config: EvaluateConfig
 ) -> ControllerFactory:
@@ -221,14 +242,7 @@ def fit_method(
     factory of its game controllers. Baselines play through the MPC (one fixed rollout, no
     concepts); HMA through its belief-aware controller."""
     if method == "hma":
-        if data is None:
-            raise ValueError("HMA learns from exploration data")
-        dyn = BNNConfig(seed=seed)
-        if config.bnn_iterations is not None:
-            dyn = replace(dyn, iterations=config.bnn_iterations)
-        model, _ = train_hma(data, TrainConfig(dynamics=dyn, seed=seed))
-        hma = HMAConfig()
-        return lambda tower_seed: controller_for(model, tower_seed ^ seed, noise=False, config=hma)
+        return hma_controllers(fit_hma(data, seed, config), seed)
     if method in ("mixture", "feedforward"):
         if data is None:
             raise ValueError(f"{method} learns from exploration data")
@@ -245,16 +259,15 @@ def fit_method(
     raise ValueError(f"unknown method {method!r}; known: {METHODS}")
 
 
-def run_cell(database: str, evaluation_run: int, cell: Cell, config: EvaluateConfig) -> CellResult:
-    """Learn the cell's method and play every test tower, recorded as a game run."""
+def run_cell(
+    database: str, evaluation_run: int, cell: Cell, config: EvaluateConfig, models_dir: Path | None = None
+) -> CellResult:
+    """Learn the cell's method and play every test tower, recorded as a game run. An HMA cell's
+    model is saved under ``models_dir / f"game-{game_run}"`` (when given) and listed as the
+    game run's artifacts, so ``jenga play --model <game run>`` replays it and the evaluation
+    draws its analysis figures from it."""
     store = TrialStore.open(database, recover=False)
     try:
-        t0 = time.perf_counter()
-        data = None
-        if cell.pool_run is not None:
-            data = TransitionSet.from_store(store, [cell.pool_run]).take_first(cell.budget)
-        factory = fit_method(cell.method, data, cell.budget, cell.seed, config)
-        t1 = time.perf_counter()
         params = {
             "command": "evaluate/cell",
             "evaluation_run": evaluation_run,
@@ -268,6 +281,21 @@ def run_cell(database: str, evaluation_run: int, cell: Cell, config: EvaluateCon
         play = PlayConfig(max_pushes=config.max_pushes)
         scores = []
         with store.closing(game_run):
+            t0 = time.perf_counter()
+            data = None
+            if cell.pool_run is not None:
+                data = TransitionSet.from_store(store, [cell.pool_run]).take_first(cell.budget)
+            if cell.method == "hma":
+                model = fit_hma(data, cell.seed, config)
+                factory = hma_controllers(model, cell.seed)
+                if models_dir is not None:
+                    folder = model.save(models_dir / f"game-{game_run}")
+                    trained_on = {"runs": [cell.pool_run], "samples": cell.budget}
+                    for kind, name in MODEL_ARTIFACTS:
+                        store.add_model_artifact(game_run, kind, folder / name, trained_on)
+            else:
+                factory = fit_method(cell.method, data, cell.budget, cell.seed, config)
+            t1 = time.perf_counter()
             for tower_seed in evaluation_tower_seeds(config):
                 game = play_game(tower_seed, factory(tower_seed), play, GameRecorder(store, game_run, names))
                 scores.append(game.score)
@@ -439,6 +467,8 @@ class Evaluation:
         self.request = request
         self.out_dir = out_dir
         self.run_id: int | None = None
+        self.figures: AnalysisFigures | None = None
+        """Figs. 3 to 5 of the best-trained HMA cell, once :meth:`run` has drawn them."""
 
     def open(self, code_version: str = "unknown", session: SessionKind = SessionKind.SIM) -> int:
         req = self.request
@@ -455,7 +485,7 @@ class Evaluation:
         tests = evaluation_tower_seeds(config)
         attempts = range(config.attempts) if config.pool_samples else range(0)
         n_cells = sum(len(config.budgets_of(m)) for m in config.methods) * config.attempts
-        mon.opened(run_id, len(tests) * config.expected_max + len(attempts) + n_cells, self.unit)
+        mon.opened(run_id, len(tests) * config.expected_max + len(attempts) + n_cells + 1, self.unit)
         stop = mon.stop_requested
         results: list[CellResult] = []
         with self.store.closing(run_id), CellPool(self.request.workers, self.request.ray_address) as pool:
@@ -470,7 +500,10 @@ class Evaluation:
             for attempt, pool_run in pool.run(collect_pool, [(db, run_id, a, config) for a in attempts], stop):
                 pools[attempt] = pool_run
                 mon.advanced(1)
-            for result in pool.run(run_cell, [(db, run_id, c, config) for c in cells_of(config, pools)], stop):
+            folder = self.out_dir / f"run-{run_id}"
+            models = (folder / "models").resolve()
+            calls = [(db, run_id, c, config, models) for c in cells_of(config, pools)]
+            for result in pool.run(run_cell, calls, stop):
                 results.append(result)
                 cell = result.cell
                 self.store.log_metric(run_id, f"cell/{cell.method}", result.score, cell.budget, StepKind.ITERATION)
@@ -480,17 +513,32 @@ class Evaluation:
                 self.store.log_metric(run_id, f"score/{p.method}", p.mean, p.budget, StepKind.ITERATION)
             if math.isfinite(curve.expected_max):
                 self.store.log_metric(run_id, "expected_max", curve.expected_max, 0, StepKind.ITERATION)
-            folder = self.out_dir / f"run-{run_id}"
             files = [
                 ("evaluation/csv", write_csv(folder / "curve.csv", results, curve)),
                 ("evaluation/png", plot_curve(folder / "curve.png", curve)),
             ]
-            fig6 = self._controlled_push(results, folder / "fig6-controlled-push.png")
+            fig6 = self._controlled_push(results, folder / "fig6_controlled_push.png")
             if fig6 is not None:
                 files.append(("evaluation/fig6", fig6))
+            self.figures = self._analysis(results, config, folder)
+            if self.figures is not None:
+                files.extend((f"evaluation/{name}", path) for name, path in self.figures.files.items())
+            mon.advanced(1)
             for kind, path in files:
                 self.store.add_model_artifact(run_id, kind, path, {"cells": len(results)})
         return curve, results
+
+    def _analysis(self, results: Sequence[CellResult], config: EvaluateConfig, folder: Path) -> AnalysisFigures | None:
+        """Figs. 3 to 5 of the HMA cell trained on the most samples (first attempt), from its
+        saved model and the samples it learnt from; Fig. 5 on the first test tower."""
+        hma = [r for r in results if r.cell.method == "hma" and r.cell.pool_run is not None]
+        if not hma:
+            return None
+        pick = max(hma, key=lambda r: (r.cell.budget, -r.cell.attempt))
+        assert pick.cell.pool_run is not None
+        model = HMAModel.load(run_model_folder(self.store, pick.game_run))
+        data = TransitionSet.from_store(self.store, [pick.cell.pool_run]).take_first(pick.cell.budget)
+        return analysis_figures(model, data, folder, evaluation_tower_seeds(config)[0])
 
     def _controlled_push(self, results: Sequence[CellResult], path: Path) -> Path | None:
         """Fig. 6 from the games: the longest push of the best-trained HMA cell (else of any

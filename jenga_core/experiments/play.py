@@ -83,15 +83,21 @@ def model_folder(store: TrialStore, spec: str, shipped: Path) -> tuple[Path, int
     if spec == "shipped":
         return shipped, None
     if spec.isdigit():
-        arts = [a for a in store.model_artifacts(int(spec)) if a.kind.startswith("hma/")]
-        if not any(a.kind == "hma/manifest" for a in arts):
-            raise StoreError(f"run {spec} has no HMA model (is it a finished training run?)")
-        paths = [store.verify_artifact(a) for a in arts]
-        return paths[0].parent, int(spec)
+        return run_model_folder(store, int(spec)), int(spec)
     path = Path(spec)
     if not path.is_dir():
         raise StoreError(f"model {spec!r} is neither a training run id nor a model folder (nor 'shipped')")
     return path, None
+
+
+def run_model_folder(store: TrialStore, run_id: int) -> Path:
+    """The folder of the HMA model run ``run_id`` recorded (a training run, or an evaluation's
+    HMA cell), its files checked against their recorded SHA-256."""
+    arts = [a for a in store.model_artifacts(run_id) if a.kind.startswith("hma/")]
+    if not any(a.kind == "hma/manifest" for a in arts):
+        raise StoreError(f"run {run_id} has no HMA model (is it a finished training run?)")
+    paths = [store.verify_artifact(a) for a in arts]
+    return paths[0].parent
 
 
 def controller_for(

@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
+from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.push import PushConfig
 from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
 from jenga_core.sim.blocks import TowerConfig
@@ -189,3 +190,19 @@ class OnlineBelief:
             self._buffer.append(self._action, state)
         self._action = np.asarray(action, dtype=float).copy()
         return self.inference.posterior(self._buffer)
+
+
+def noisy_buffer(push: TransitionSet, obs_std: np.ndarray, rng: np.random.Generator) -> PushBuffer:
+    """The buffer a robot would see for one recorded push (its rows in step order): every
+    observed state is the recorded state plus Gaussian noise of ``obs_std`` (9,)."""
+    if len(push) == 0:
+        raise ValueError("noisy_buffer needs a push with at least one transition")
+    if len(np.unique(push.push)) != 1:
+        raise ValueError("noisy_buffer needs the rows of exactly one push")
+    order = np.argsort(push.step, kind="stable")
+    states = np.concatenate([push.states[order[:1]], push.next_states[order]])
+    observed = states + obs_std * rng.standard_normal(states.shape)
+    buffer = PushBuffer(observed[0])
+    for action, y in zip(push.actions[order], observed[1:], strict=True):
+        buffer.append(action, y)
+    return buffer

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import urlparse
 
+import cv2
+import numpy as np
 import pytest
 import uvicorn
 from fastapi import FastAPI
@@ -407,13 +409,20 @@ def _compare(lab: Lab, page: Page, a: int, b: int) -> Path:
     return lab.shot(page, "compare")
 
 
-def _seed_evaluation_run(store: TrialStore) -> int:
-    """A finished evaluation run: two methods' learning curves at 3 budgets and the expected max."""
+def _seed_evaluation_run(store: TrialStore, files: Path) -> int:
+    """A finished evaluation run: two methods' learning curves at 3 budgets and the expected max,
+    with two figures (PNG) and a CSV among its files."""
     run = store.open_run(db.RunKind.EVALUATION, {"preset": "ci"}, seed=0)
     for method, scores in (("hma", (2.0, 5.0, 9.0)), ("mixture", (1.0, 3.0, 4.0))):
         for budget, score in zip((10, 30, 100), scores, strict=True):
             store.log_metric(run, f"score/{method}", score, budget, db.StepKind.ITERATION)
     store.log_metric(run, "expected_max", 12.0, 0, db.StepKind.ITERATION)
+    for name in ("fig3_concepts.png", "fig6_controlled_push.png"):
+        image = np.full((40, 60, 3), 200, np.uint8)
+        assert cv2.imwrite(str(files / name), image)
+        store.add_model_artifact(run, f"evaluation/{name[:4]}", files / name, {"cells": 6})
+    (files / "curve.csv").write_text("method,budget,attempt,score\nhma,10,0,2.0\n")
+    store.add_model_artifact(run, "evaluation/csv", files / "curve.csv", {"cells": 6})
     store.close_run(run, db.RunStatus.FINISHED)
     return run
 
@@ -436,7 +445,7 @@ def _check_job_forms(lab: Lab, page: Page) -> Path:
     return lab.shot(page, "jobs")
 
 
-def test_runs_page_through_many_runs_and_compare_two(lab: Lab, page: Page) -> None:
+def test_runs_page_through_many_runs_and_compare_two(lab: Lab, page: Page, tmp_path: Path) -> None:
     ids = _seed_training_runs(lab.store, 120, with_elbo=(3, 4))
     shots = [_page_and_filter(lab, page, ids), _compare(lab, page, ids[3], ids[4])]
 
@@ -444,9 +453,16 @@ def test_runs_page_through_many_runs_and_compare_two(lab: Lab, page: Page) -> No
     page.goto(f"{lab.url}/#/runs/{ids[4]}")
     expect(page.locator(_testid("metric-chart"))).to_have_attribute("data-points", "50")
     shots.append(lab.shot(page, "run-training"))
-    page.goto(f"{lab.url}/#/runs/{_seed_evaluation_run(lab.store)}")
+    page.goto(f"{lab.url}/#/runs/{_seed_evaluation_run(lab.store, tmp_path)}")
     expect(page.locator(_testid("learning-curve"))).to_have_attribute("data-series", "3")
     expect(page.locator(_testid("learning-curve"))).to_have_attribute("data-points", "8")
+    # its figures are shown (the PNGs, fetched and decoded), its CSV only listed
+    images = page.locator(f"{_testid('run-plots')} img")
+    expect(images).to_have_count(2)
+    expect(page.locator(_testid("run-artifacts-table"))).to_contain_text("evaluation/csv")
+    for k in range(2):
+        images.nth(k).scroll_into_view_if_needed()
+        page.wait_for_function("img => img.complete && img.naturalWidth === 60", arg=images.nth(k).element_handle())
     shots.append(lab.shot(page, "run-evaluation"))
     shots.append(_check_job_forms(lab, page))
     _shots_written(shots)

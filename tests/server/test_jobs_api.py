@@ -227,3 +227,25 @@ def test_a_run_recorded_without_viewers_has_no_recording(lab: tuple[TestClient, 
     run = _store(app).list_runs(limit=1)[0]
     r = client.get(f"/api/v1/runs/{run.id}/recording.rrd")
     assert r.status_code == 404 and "no rerun recording" in r.json()["detail"]
+
+
+def test_an_evaluation_job_records_the_curve_and_its_figures(lab: tuple[TestClient, FastAPI]) -> None:
+    """The learning curve as a REST job (the ci preset, HMA only, one attempt): its run holds
+    the curve's points, the CSV, the curve's PNG and Figs. 3 to 6, served as images."""
+    client, app = lab
+    bad = client.post("/api/v1/jobs/evaluations", json={"preset": "ci", "methods": ["chess"]})
+    assert bad.status_code == 422
+    r = client.post("/api/v1/jobs/evaluations", json={"preset": "ci", "methods": ["hma"], "attempts": 1, "workers": 1})
+    assert r.status_code == 202, r.text
+    done = _wait(app, r.json()["id"])
+    assert done["status"] == "finished", done["error"]
+    run_id = done["run_id"]
+    points = client.get(f"/api/v1/runs/{run_id}/metrics/score/hma").json()["points"]
+    assert [p["step"] for p in points] == [10, 30, 100]
+    arts = {a["kind"]: a for a in client.get(f"/api/v1/runs/{run_id}/artifacts").json()}
+    figures = {f"evaluation/{n}" for n in ("png", "fig3", "fig4a", "fig4b", "fig5", "fig6")}
+    assert figures <= set(arts) and arts["evaluation/csv"]["media_type"] == "text/csv"
+    for kind in figures:
+        assert arts[kind]["media_type"] == "image/png"
+        png = client.get(f"/api/v1/runs/{run_id}/artifacts/{arts[kind]['id']}")
+        assert png.status_code == 200 and png.content.startswith(b"\x89PNG"), kind

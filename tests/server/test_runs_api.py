@@ -33,6 +33,9 @@ def client(tmp_path: Path) -> Iterator[tuple[TestClient, dict[str, int]]]:
     model = tmp_path / "dynamics.npz"
     model.write_bytes(b"weights")
     store.add_model_artifact(ids["train"], "hma/dynamics", model, {"samples": 100})
+    figure = tmp_path / "fig3_concepts.png"
+    figure.write_bytes(b"\x89PNG\r\n\x1a\n")
+    store.add_model_artifact(ids["train"], "figure/fig3", figure, {"samples": 100})
     store.close_run(ids["train"], db.RunStatus.FINISHED)
     ids["failed"] = store.open_run(db.RunKind.TRAINING, {"samples": 200}, seed=0)
     store.close_run(ids["failed"], db.RunStatus.FAILED, "ValueError: no data")
@@ -60,8 +63,11 @@ def test_one_run_its_metrics_and_artifacts(client: tuple[TestClient, dict[str, i
     assert run["kind"] == "training" and run["params"] == {"samples": 100} and run["seed"] == 0
     elbo = c.get(f"/api/v1/runs/{ids['train']}/metrics/elbo").json()
     assert [p["value"] for p in elbo["points"]] == [-50.0, -20.0, -10.0]
-    (art,) = c.get(f"/api/v1/runs/{ids['train']}/artifacts").json()
+    art, fig = c.get(f"/api/v1/runs/{ids['train']}/artifacts").json()
     assert art["kind"] == "hma/dynamics" and len(art["sha256"]) == 64 and "path" not in art
+    assert (art["media_type"], fig["media_type"]) == ("application/octet-stream", "image/png")
+    served = c.get(f"/api/v1/runs/{ids['train']}/artifacts/{fig['id']}")
+    assert served.headers["content-type"] == "image/png" and served.content.startswith(b"\x89PNG")
 
 
 def test_bad_requests_get_a_4xx_that_says_what_was_wrong(client: tuple[TestClient, dict[str, int]]) -> None:

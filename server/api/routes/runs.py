@@ -97,9 +97,22 @@ def get_metric(store: StoreDep, run_id: int, key: str) -> MetricHistory:
 def get_artifacts(store: StoreDep, run_id: int) -> list[ArtifactOut]:
     arts = store.model_artifacts(run_id)
     return [
-        ArtifactOut(id=a.id, kind=a.kind, sha256=a.sha256, trained_on=a.trained_on, created_at=a.created_at)
+        ArtifactOut(
+            id=a.id,
+            kind=a.kind,
+            media_type=_media_type(Path(a.path)),
+            sha256=a.sha256,
+            trained_on=a.trained_on,
+            created_at=a.created_at,
+        )
         for a in arts
     ]
+
+
+def _media_type(path: Path) -> str:
+    """What an artifact's file is, from its suffix (the dashboard shows ``image/*`` inline)."""
+    media = {".png": "image/png", ".csv": "text/csv", ".json": "application/json", ".rrd": "application/x-rerun"}
+    return media.get(path.suffix.lower(), "application/octet-stream")
 
 
 def _artifact_file(store: StoreDep, run_id: int, pick: Callable[[db.ModelArtifact], bool], missing: str) -> Path:
@@ -143,8 +156,7 @@ def get_artifact_file(store: StoreDep, run_id: int, artifact_id: int) -> FileRes
     comes from the database, never from the request, and its SHA-256 is checked."""
     missing = f"run {run_id} has no artifact {artifact_id}"
     path = _artifact_file(store, run_id, lambda a: a.id == artifact_id, missing)
-    media = {".png": "image/png", ".csv": "text/csv", ".json": "application/json"}.get(path.suffix.lower())
-    return FileResponse(path, media_type=media or "application/octet-stream", filename=path.name)
+    return FileResponse(path, media_type=_media_type(path), filename=path.name)
 
 
 @router.get("/{run_id}/replay", response_model=ReplayOut, responses=_NOT_FOUND)

@@ -23,6 +23,9 @@ from jenga_core.experiments.evaluate import (
     run_cell,
     summarise,
 )
+from jenga_core.experiments.figures import FIGURE_FILES
+from jenga_core.experiments.play import run_model_folder
+from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
 
@@ -80,8 +83,16 @@ def test_an_evaluation_records_its_curve_children_csv_and_png(tmp_path: Path) ->
     assert sorted(r.kind.value for r in children) == ["exploration", "game"]
     assert {r.id for r in children if r.kind == db.RunKind.GAME} == {r.game_run for r in results}
     assert [v for _, v in store.metrics(run_id, "score/hma")] == [p.mean for p in curve.of("hma")]
+    # Figs. 3 to 6 among its files; a figure the 12 samples cannot give is left out with its reason
+    figures = evaluation.figures
+    assert figures is not None and {"fig3", "fig5"} <= set(figures.files)
+    assert set(figures.files) | set(figures.skipped) == set(FIGURE_FILES)
+    assert all(figures.skipped.values())
     kinds = {a.kind for a in store.model_artifacts(run_id)}
-    assert kinds == {"evaluation/csv", "evaluation/png", "evaluation/fig6"}
+    assert kinds == {"evaluation/csv", "evaluation/png", "evaluation/fig6"} | {f"evaluation/{n}" for n in figures.files}
+    # the HMA cell's model is saved with its game run and loads back
+    (game,) = results
+    assert HMAModel.load(run_model_folder(store, game.game_run)).concepts.clusters
     rows = list(csv.DictReader((tmp_path / "evaluations" / f"run-{run_id}" / "curve.csv").open()))
     assert [(r["method"], r["budget"], r["attempt"]) for r in rows] == [("hma", "12", "0"), ("hma", "12", "mean")]
     assert (tmp_path / "evaluations" / f"run-{run_id}" / "curve.png").stat().st_size > 1000
@@ -89,7 +100,7 @@ def test_an_evaluation_records_its_curve_children_csv_and_png(tmp_path: Path) ->
     # the same cell on the worker pool gives the same scores as in this process
     cell = results[0].cell
     with CellPool(workers=1) as pool:
-        (pooled,) = pool.run(run_cell, [(url, run_id, cell, TINY)], lambda: False)
+        (pooled,) = pool.run(run_cell, [(url, run_id, cell, TINY, None)], lambda: False)
     assert pooled.scores == results[0].scores
     store.close()
 

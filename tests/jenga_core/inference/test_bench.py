@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jenga_core.bench.inference import bench_inference, noisy_buffer, pick_pushes
+from jenga_core.bench.inference import bench_inference, pick_pushes
 from jenga_core.concepts.concept import Concept
-from jenga_core.inference.belief import InferenceConfig
+from jenga_core.inference.belief import InferenceConfig, noisy_buffer
 from jenga_core.inference.mcmc import MCMCConfig
 from jenga_core.models.transitions import TransitionSet
 from tests.jenga_core.inference.toy_model import ToyConceptModel, simulate_push

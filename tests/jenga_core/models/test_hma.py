@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jenga_core.bench.inference import noisy_buffer
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAController
 from jenga_core.game.movability import example_pushes
 from jenga_core.game.play import PlayConfig, play_game
-from jenga_core.inference.belief import InferenceConfig
+from jenga_core.inference.belief import InferenceConfig, noisy_buffer
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.bnn import BNNConfig
 from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
