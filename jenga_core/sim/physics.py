@@ -23,7 +23,11 @@ class PhysicsConfig:
     solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.0001, 0.5, 2.0)
     """(dmin, dmax, width, midpoint, power): impedance rises from dmin to dmax over ``width``
     metres of penetration. dmax near 1 is what keeps penetration far below the height spread."""
-    impratio: float = 10.0
+    impratio: float = 3.0
+    """Friction-to-normal impedance ratio of the elliptic cones. Measured over 20 towers
+    (``jenga tower stats``): 10 gave 49.1% movable and 0.06 mm largest drift; 3 gives 48.7%
+    and 0.06 mm at 1.6x the samples per second (Newton needs fewer iterations); 1 gave 49.0%
+    but a tower drifting 0.31 mm in 10 s (0.21 mm with 30 noslip iterations)."""
     noslip_iterations: int = 10
     """Noslip post-processing of friction while the tower stands alone: without it, soft
     friction lets a standing tower creep by up to 0.7 mm in 10 s; 5 iterations at a 1e-6
