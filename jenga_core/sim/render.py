@@ -11,7 +11,7 @@ import numpy as np
 
 from jenga_core.sim.tower import TowerSim
 
-CAMERAS: tuple[str, ...] = ("front", "corner")
+CAMERAS: tuple[str, ...] = ("front", "corner", "rig")
 
 
 def render(sim: TowerSim, camera: str = "corner", width: int = 640, height: int = 480) -> np.ndarray:

@@ -227,7 +227,8 @@ def _add_gripper(m: mujoco.MjSpec, spec: TowerSpec, finger: FingerConfig) -> Non
 
 
 def _add_cameras(m: mujoco.MjSpec) -> None:
-    """Named cameras looking at the tower, slightly from above: ``front`` and ``corner``."""
+    """Named cameras looking at the tower, slightly from above: ``front``, ``corner`` and
+    ``rig`` (the paper's camera, for robot sessions)."""
     for cam_name, pos, yaw_deg in (("front", [0.0, -0.55, 0.16], 0.0), ("corner", [0.38, -0.38, 0.2], 45.0)):
         yaw = np.deg2rad(yaw_deg)
         # A camera looks along -z of its frame: pitch it up to the horizon, then turn it.
@@ -237,6 +238,30 @@ def _add_cameras(m: mujoco.MjSpec) -> None:
         q = np.zeros(4)
         mujoco.mju_mulQuat(q, qy, qp)
         m.worldbody.add_camera(name=cam_name, pos=pos, quat=q.tolist(), fovy=45.0)
+    # The paper's camera (supplement, "Perception"): the mean of its randomised pose, Euler XYZ
+    # (Blender's: R = Rz Ry Rx, looking along -z with y up, as MuJoCo's cameras do).
+    m.worldbody.add_camera(
+        name="rig", pos=list(RIG_CAMERA_POS), quat=rig_camera_quat(RIG_CAMERA_EULER).tolist(), fovy=45.0
+    )
+
+
+RIG_CAMERA_POS = (0.436, 0.408, 0.234)
+"""The robot rig's camera position, metres, world frame (the tower stands at the origin)."""
+RIG_CAMERA_EULER = (1.3079, 0.0510, 2.2513)
+"""The rig camera's orientation as XYZ Euler angles, radians (R = Rz Ry Rx)."""
+
+
+def rig_camera_quat(euler: tuple[float, float, float]) -> np.ndarray:
+    """The quaternion (w, x, y, z) of XYZ Euler angles ``euler`` (radians), R = Rz Ry Rx."""
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for axis, angle in ((2, euler[2]), (1, euler[1]), (0, euler[0])):
+        step = np.zeros(4)
+        step[0] = np.cos(angle / 2)
+        step[1 + axis] = np.sin(angle / 2)
+        out = np.zeros(4)
+        mujoco.mju_mulQuat(out, q, step)
+        q = out
+    return q
 
 
 @dataclass(frozen=True)
