@@ -3,9 +3,29 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from fastapi import Path, Query
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+MAX_ROW_ID = 2**53 - 1
+"""The largest id (and offset) the API takes: within SQLite's 64-bit integers, and exact as a
+JSON number in any client (JavaScript's largest safe integer)."""
+
+RowId = Annotated[int, Field(ge=1, le=MAX_ROW_ID)]
+"""The id of a run, session, job or artifact in a request body."""
+IdPath = Annotated[int, Path(ge=1, le=MAX_ROW_ID)]
+"""The id of a run, session, job or artifact in a URL path."""
+OffsetQuery = Annotated[int, Query(ge=0, le=MAX_ROW_ID, description="rows to skip")]
+
+
+def _utc(value: dt.datetime) -> dt.datetime:
+    """The database keeps UTC without its zone (SQLite): say it, so the wire has RFC 3339."""
+    return value.replace(tzinfo=dt.UTC) if value.tzinfo is None else value
+
+
+Timestamp = Annotated[dt.datetime, AfterValidator(_utc)]
+"""A moment, UTC, with its zone on the wire (``2026-12-13T19:45:53.809457Z``)."""
 
 
 class ErrorOut(BaseModel):
@@ -26,9 +46,9 @@ class RunOut(BaseModel):
     session: str
     seed: int | None
     code_version: str
-    created_at: dt.datetime
-    started_at: dt.datetime | None
-    ended_at: dt.datetime | None
+    created_at: Timestamp
+    started_at: Timestamp | None
+    ended_at: Timestamp | None
     params: dict[str, Any]
     error: str | None
 
@@ -60,7 +80,7 @@ class ArtifactOut(BaseModel):
     media_type: str = Field(description="the file's type, from its name: image/png, text/csv, ...")
     sha256: str
     trained_on: dict[str, Any]
-    created_at: dt.datetime
+    created_at: Timestamp
 
 
 class ReplayOut(BaseModel):
@@ -95,7 +115,8 @@ class ExtractionOut(BaseModel):
     layer: int
     position: int
     end: str
-    slot: tuple[int, int] | None
+    slot: list[int] | None = Field(min_length=2, max_length=2)
+    """(layer, slot) where it was placed."""
     perturbation: float
     placement_error: float | None
 
@@ -129,7 +150,7 @@ class SessionOut(BaseModel):
     kind: SessionKindName
     seed: int
     status: SessionStatus
-    created_at: dt.datetime
+    created_at: Timestamp
     job_id: int | None
     """The job the session is running, if any."""
     tower: TowerOut | None
@@ -142,12 +163,12 @@ class LiveState(BaseModel):
     session_id: int
     job_id: int | None
     run_id: int | None
-    block: tuple[int, int] | None
+    block: list[int] | None = Field(min_length=2, max_length=2)
     """(layer, position) of the block being pushed."""
     push: int | None
     step: int | None
     belief: dict[str, float] | None
-    force: tuple[float, float] | None
+    force: list[float] | None = Field(min_length=2, max_length=2)
     """(f_x, f_y) in the push frame, newtons."""
     displacement_mm: float | None
 
@@ -162,7 +183,7 @@ class ExplorationCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    session_id: int
+    session_id: RowId
     towers: int = Field(default=1, ge=1, le=100)
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
     max_pushes: int | None = Field(default=None, ge=1, le=45)
@@ -174,7 +195,7 @@ class TrainingCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    exploration_runs: list[int] | None = Field(default=None, max_length=1000)
+    exploration_runs: list[RowId] | None = Field(default=None, max_length=1000)
     """None or empty: every finished exploration run."""
     samples: int | None = Field(default=None, ge=2, le=10_000_000)
     """The first this many samples of those runs (None: all)."""
@@ -188,7 +209,7 @@ class GamesCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    session_id: int
+    session_id: RowId
     model: str = Field(default="shipped", pattern=r"^(shipped|[0-9]{1,12})$")
     """``shipped`` or a finished training run's id."""
     towers: int = Field(default=1, ge=1, le=100)
@@ -226,9 +247,9 @@ class JobOut(BaseModel):
     run_id: int | None
     progress: Progress
     params: dict[str, Any]
-    created_at: dt.datetime
-    started_at: dt.datetime | None
-    ended_at: dt.datetime | None
+    created_at: Timestamp
+    started_at: Timestamp | None
+    ended_at: Timestamp | None
     error: str | None
     result: dict[str, Any] | None
     """What the job found (scores, samples, the model path), once finished."""

@@ -6,6 +6,7 @@ reads the environment, it is handed what it needs.
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 
@@ -38,6 +39,9 @@ class Settings(BaseSettings):
     """``JENGA_RERUN_GRPC_PORT``: the rerun gRPC server the viewer reads live recordings from."""
     job_workers: int = Field(default=1, ge=1, le=64)
     """``JENGA_JOB_WORKERS``: threads for jobs that need no session (training)."""
+    max_job_workers: int = Field(default=max(1, os.cpu_count() or 1), ge=1, le=1024)
+    """``JENGA_MAX_JOB_WORKERS``: worker processes one evaluation may ask for at most (default:
+    this machine's cores; more only with a Ray cluster's)."""
     max_sessions: int = Field(default=8, ge=1, le=256)
     """``JENGA_MAX_SESSIONS``: open sessions at most."""
     frame_rate: float = Field(default=30.0, gt=0, le=240)

@@ -79,7 +79,8 @@ def test_bad_requests_get_a_4xx_that_says_what_was_wrong(client: tuple[TestClien
     assert c.get("/api/v1/runs", params={"kind": "party"}).status_code == 422
     assert c.get("/api/v1/runs", params={"limit": 0}).status_code == 422
     bad_param = c.get("/api/v1/runs", params={"param": "nokey"})
-    assert bad_param.status_code == 422 and "KEY=VALUE" in bad_param.json()["detail"]
+    (why,) = bad_param.json()["detail"]  # FastAPI's own 422: where, and the pattern it must match
+    assert bad_param.status_code == 422 and why["loc"] == ["query", "param", 0] and "^[^=]+=" in why["msg"]
     assert c.get("/docs").status_code == 200
     assert c.get("/openapi.json").json()["info"]["title"] == "Jenga Lab"
 

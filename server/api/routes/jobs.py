@@ -8,7 +8,7 @@ from collections.abc import AsyncIterator
 from dataclasses import replace
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import APIRouter, Header, HTTPException, Query, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
@@ -17,7 +17,17 @@ from jenga_core.experiments.play import Games, PlayRequest, games_summary, model
 from jenga_core.experiments.train import Training, TrainRequest
 from server.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
 from server.jobs import Job, evaluation_summary, exploration_summary, training_summary
-from server.schemas import ErrorOut, EvaluationCreate, ExplorationCreate, GamesCreate, JobOut, JobStatus, TrainingCreate
+from server.schemas import (
+    MAX_ROW_ID,
+    ErrorOut,
+    EvaluationCreate,
+    ExplorationCreate,
+    GamesCreate,
+    IdPath,
+    JobOut,
+    JobStatus,
+    TrainingCreate,
+)
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -78,6 +88,11 @@ def start_games(
 def start_evaluation(body: EvaluationCreate, jobs: JobsDep, store: StoreDep, settings: SettingsDep) -> JobOut:
     """The learning curve: every method against sample budgets, scored on the same unseen
     towers, cells on worker processes (or the configured Ray cluster); needs no session."""
+    if body.workers > settings.max_job_workers:
+        raise HTTPException(
+            400,
+            f"workers {body.workers} is more than this lab allows ({settings.max_job_workers}, JENGA_MAX_JOB_WORKERS)",
+        )
     config = PRESETS[body.preset]
     changes: dict[str, Any] = {"seed": body.seed}
     if body.methods:
@@ -104,12 +119,12 @@ def list_jobs(
 
 
 @router.get("/{job_id}", response_model=JobOut, responses={404: _ERRORS[404]})
-def get_job(job_id: int, jobs: JobsDep) -> JobOut:
+def get_job(job_id: IdPath, jobs: JobsDep) -> JobOut:
     return job_out(jobs.get(job_id))
 
 
 @router.post("/{job_id}/cancel", status_code=202, response_model=JobOut, responses={404: _ERRORS[404]})
-def cancel_job(job_id: int, jobs: JobsDep) -> JobOut:
+def cancel_job(job_id: IdPath, jobs: JobsDep) -> JobOut:
     """Ask the job to stop: it stops at its next push step (training: within 100 ADVI
     iterations) and its run closes as ``cancelled`` with what it recorded."""
     return job_out(jobs.cancel(job_id))
@@ -117,16 +132,16 @@ def cancel_job(job_id: int, jobs: JobsDep) -> JobOut:
 
 @router.get("/{job_id}/events", response_class=EventSourceResponse, responses={404: _ERRORS[404]})
 async def job_events(
-    job_id: int,
+    job_id: IdPath,
     request: Request,
     jobs: JobsDep,
-    last_event_id: Annotated[int | None, Header()] = None,
-    after: Annotated[int | None, Query(ge=-1, description="replay events after this seq")] = None,
+    last_event_id: Annotated[int, Header(ge=-1, le=MAX_ROW_ID, description="resume after this seq")] = -1,
+    after: Annotated[int, Query(ge=-1, le=MAX_ROW_ID, description="replay events after this seq")] = -1,
 ) -> AsyncIterator[ServerSentEvent]:
     """The job's events (see ``JobEvent``) as Server-Sent Events, from the kept backlog on;
     the stream ends after the ``end`` event. ``Last-Event-ID`` (or ``after``) resumes."""
     job = jobs.get(job_id)
-    start = last_event_id if last_event_id is not None else (after if after is not None else -1)
+    start = last_event_id if last_event_id >= 0 else after
     backlog, q, over = job.subscribe(asyncio.get_running_loop(), start)
     if over:
         return

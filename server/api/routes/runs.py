@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
+from pydantic import Field
 
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
@@ -24,8 +25,10 @@ from server.schemas import (
     ArtifactOut,
     ErrorOut,
     ExtractionOut,
+    IdPath,
     MetricHistory,
     MetricPoint,
+    OffsetQuery,
     ReplayOut,
     RunOut,
     RunPage,
@@ -37,10 +40,12 @@ router = APIRouter(prefix="/runs", tags=["runs"])
 _NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"model": ErrorOut, "description": "no such run"}}
 
 
+ParamFilter = Annotated[str, Field(pattern=r"^[^=]+=", max_length=1000)]
+"""``KEY=VALUE``: runs whose parameter KEY equals VALUE (read as JSON, else as a string)."""
+
+
 def _param(text: str) -> tuple[str, object]:
-    key, sep, raw = text.partition("=")
-    if not sep or not key:
-        raise HTTPException(422, f"param must be KEY=VALUE (VALUE as JSON), got {text!r}")
+    key, _, raw = text.partition("=")
     try:
         return key, json.loads(raw)
     except json.JSONDecodeError:
@@ -53,12 +58,14 @@ def list_runs(
     *,
     kind: db.RunKind | None = None,
     status: db.RunStatus | None = None,
-    param: Annotated[list[str] | None, Query(description="KEY=VALUE, VALUE as JSON; repeatable")] = None,
+    param: Annotated[
+        list[ParamFilter] | None, Query(description="KEY=VALUE (VALUE as JSON, else a string); repeatable")
+    ] = None,
     since: dt.datetime | None = None,
     until: dt.datetime | None = None,
     order: Literal["newest", "oldest"] = "newest",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: OffsetQuery = 0,
 ) -> RunPage:
     """Runs filtered by kind, status, parameter values and creation time, newest first by default."""
     params = dict(_param(p) for p in param or [])
@@ -76,25 +83,25 @@ def list_runs(
 
 
 @router.get("/{run_id}", response_model=RunOut, responses=_NOT_FOUND)
-def get_run(store: StoreDep, run_id: int) -> RunOut:
+def get_run(store: StoreDep, run_id: IdPath) -> RunOut:
     return RunOut.model_validate(store.get_run(run_id))
 
 
 @router.get("/{run_id}/metrics", response_model=list[str], responses=_NOT_FOUND)
-def get_metric_keys(store: StoreDep, run_id: int) -> list[str]:
+def get_metric_keys(store: StoreDep, run_id: IdPath) -> list[str]:
     """The keys of the run's metrics, sorted."""
     return store.metric_keys(run_id)
 
 
 @router.get("/{run_id}/metrics/{key:path}", response_model=MetricHistory, responses=_NOT_FOUND)
-def get_metric(store: StoreDep, run_id: int, key: str) -> MetricHistory:
+def get_metric(store: StoreDep, run_id: IdPath, key: str) -> MetricHistory:
     """A metric's history, in the order it was written (e.g. ``elbo`` of a training run)."""
     points = store.metrics(run_id, key)
     return MetricHistory(run_id=run_id, key=key, points=[MetricPoint(step=s, value=v) for s, v in points])
 
 
 @router.get("/{run_id}/artifacts", response_model=list[ArtifactOut], responses=_NOT_FOUND)
-def get_artifacts(store: StoreDep, run_id: int) -> list[ArtifactOut]:
+def get_artifacts(store: StoreDep, run_id: IdPath) -> list[ArtifactOut]:
     arts = store.model_artifacts(run_id)
     return [
         ArtifactOut(
@@ -137,7 +144,7 @@ def _recording(store: StoreDep, run_id: int) -> Path:
     response_class=FileResponse,
     responses={**_NOT_FOUND, 200: {"content": {"application/octet-stream": {}}, "description": "the .rrd file"}},
 )
-def get_recording(store: StoreDep, request: Request, run_id: int) -> FileResponse:
+def get_recording(store: StoreDep, request: Request, run_id: IdPath) -> FileResponse:
     """The run's rerun recording (``.rrd``), as saved when it ended (checked against its SHA-256)."""
     path = _recording(store, run_id)
     headers = {}
@@ -151,7 +158,7 @@ def get_recording(store: StoreDep, request: Request, run_id: int) -> FileRespons
     response_class=FileResponse,
     responses={**_NOT_FOUND, 200: {"content": {"application/octet-stream": {}}, "description": "the file"}},
 )
-def get_artifact_file(store: StoreDep, run_id: int, artifact_id: int) -> FileResponse:
+def get_artifact_file(store: StoreDep, run_id: IdPath, artifact_id: IdPath) -> FileResponse:
     """One of the run's recorded files (a model file, a plot, a CSV), as recorded: its path
     comes from the database, never from the request, and its SHA-256 is checked."""
     missing = f"run {run_id} has no artifact {artifact_id}"
@@ -160,7 +167,7 @@ def get_artifact_file(store: StoreDep, run_id: int, artifact_id: int) -> FileRes
 
 
 @router.get("/{run_id}/replay", response_model=ReplayOut, responses=_NOT_FOUND)
-def get_replay(store: StoreDep, request: Request, run_id: int) -> ReplayOut:
+def get_replay(store: StoreDep, request: Request, run_id: IdPath) -> ReplayOut:
     """Where to replay the run: its .rrd's URL and the rerun web viewer opened on it."""
     _recording(store, run_id)
     rrd_url = str(request.url_for("get_recording", run_id=run_id))
@@ -171,8 +178,8 @@ def get_replay(store: StoreDep, request: Request, run_id: int) -> ReplayOut:
 @router.get("/{run_id}/samples", response_model=SamplePage, responses=_NOT_FOUND)
 def get_samples(
     store: StoreDep,
-    run_id: int,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    run_id: IdPath,
+    offset: OffsetQuery = 0,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
 ) -> SamplePage:
     """A page of the run's samples in recorded order (push, step)."""
@@ -193,7 +200,7 @@ def get_samples(
 
 
 @router.get("/{run_id}/extractions", response_model=list[ExtractionOut], responses=_NOT_FOUND)
-def get_extractions(store: StoreDep, run_id: int) -> list[ExtractionOut]:
+def get_extractions(store: StoreDep, run_id: IdPath) -> list[ExtractionOut]:
     towers = store.tower_outcomes(run_id)
     return [
         ExtractionOut(
@@ -201,7 +208,7 @@ def get_extractions(store: StoreDep, run_id: int) -> list[ExtractionOut]:
             layer=e.layer,
             position=e.position,
             end=e.end.value,
-            slot=e.slot,
+            slot=None if e.slot is None else list(e.slot),
             perturbation=e.perturbation,
             placement_error=None if math.isnan(e.placement_error) else e.placement_error,
         )
@@ -215,7 +222,7 @@ def get_extractions(store: StoreDep, run_id: int) -> list[ExtractionOut]:
     status_code=204,
     responses={**_NOT_FOUND, 409: {"model": ErrorOut, "description": "the run is still running"}},
 )
-def delete_run(store: StoreDep, run_id: int) -> Response:
+def delete_run(store: StoreDep, run_id: IdPath) -> Response:
     """Delete a finished, failed, cancelled or interrupted run and all it recorded."""
     try:
         store.delete_run(run_id)

@@ -8,12 +8,13 @@ from typing import Any
 from fastapi import APIRouter, Response
 
 from server.deps import JobsDep, SessionsDep
-from server.schemas import ErrorOut, LiveState, SessionCreate, SessionOut, TowerOut
+from server.schemas import ErrorOut, IdPath, LiveState, SessionCreate, SessionOut, TowerOut
 from server.sessions import Session
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorOut, "description": "the request body is not JSON"},
     404: {"model": ErrorOut, "description": "no such session"},
     409: {"model": ErrorOut, "description": "the session is busy or closed"},
 }
@@ -36,7 +37,7 @@ def session_out(session: Session) -> SessionOut:
     )
 
 
-@router.post("", status_code=201, response_model=SessionOut, responses={409: _ERRORS[409]})
+@router.post("", status_code=201, response_model=SessionOut, responses={400: _ERRORS[400], 409: _ERRORS[409]})
 def create_session(body: SessionCreate, sessions: SessionsDep) -> SessionOut:
     """A new session; its tower is built (and settled) on its worker: status ``starting``, then ``idle``."""
     return session_out(sessions.create(body.kind, body.seed))
@@ -48,12 +49,12 @@ def list_sessions(sessions: SessionsDep) -> list[SessionOut]:
 
 
 @router.get("/{session_id}", response_model=SessionOut, responses={404: _ERRORS[404]})
-def get_session(session_id: int, sessions: SessionsDep) -> SessionOut:
+def get_session(session_id: IdPath, sessions: SessionsDep) -> SessionOut:
     return session_out(sessions.get(session_id))
 
 
 @router.get("/{session_id}/live", response_model=LiveState, responses={404: _ERRORS[404]})
-def live_state(session_id: int, sessions: SessionsDep) -> LiveState:
+def live_state(session_id: IdPath, sessions: SessionsDep) -> LiveState:
     """What the session is doing now (poll it, or follow the job's event stream)."""
     session = sessions.get(session_id)
     live = session.live
@@ -61,17 +62,17 @@ def live_state(session_id: int, sessions: SessionsDep) -> LiveState:
         session_id=session.id,
         job_id=live.job_id,
         run_id=live.run_id,
-        block=live.block,
+        block=None if live.block is None else list(live.block),
         push=live.push,
         step=live.step,
         belief=live.belief,
-        force=live.force,
+        force=None if live.force is None else list(live.force),
         displacement_mm=None if live.displacement is None else 1000 * live.displacement,
     )
 
 
 @router.post("/{session_id}/reset", status_code=202, response_model=SessionOut, responses=_ERRORS)
-def reset_session(session_id: int, sessions: SessionsDep) -> SessionOut:
+def reset_session(session_id: IdPath, sessions: SessionsDep) -> SessionOut:
     """Rebuild the tower from the session's seed (409 while a job runs on it)."""
     session = sessions.get(session_id)
     session.reset()
@@ -79,7 +80,7 @@ def reset_session(session_id: int, sessions: SessionsDep) -> SessionOut:
 
 
 @router.delete("/{session_id}", status_code=204, responses={404: _ERRORS[404]})
-def close_session(session_id: int, sessions: SessionsDep, jobs: JobsDep) -> Response:
+def close_session(session_id: IdPath, sessions: SessionsDep, jobs: JobsDep) -> Response:
     """Close the session; a job running on it is cancelled first (its run closes as cancelled)."""
     session = sessions.get(session_id)
     if session.live.job_id is not None:
