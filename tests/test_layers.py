@@ -1,6 +1,6 @@
 """Imports run one way: server -> jenga_core; inside jenga_core, sim at the bottom, then
-primitives, game, store, concepts, models, baselines, inference, control, experiments (bench and testing
-on top)."""
+primitives, game, store, concepts, models, baselines, inference, control, perception, robot, experiments
+(bench and testing on top)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ LAYERS = (
     "baselines",
     "inference",
     "control",
+    "perception",
+    "robot",
     "experiments",
     "bench",
     "testing",
