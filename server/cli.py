@@ -338,6 +338,32 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_perception(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    from jenga_core.bench.perception import bench_perception
+
+    result = bench_perception(args.seed, pushes=args.pushes, steps=args.steps)
+    doc = asdict(result)
+    if args.json:
+        _emit_json(doc)
+        return 0
+    print(
+        f"jenga bench perception: {result.pushes} pushes ({', '.join(result.blocks)}) of tower {result.seed},"
+        f" {result.frames} frames from the rig camera"
+    )
+    print("  pushed block's pose error, median along the push (start / middle / end / all); target < 2 mm, < 3 deg")
+    for name, f in result.figures.items():
+        print(
+            f"  {name:14s} {f.start_mm:5.2f} / {f.middle_mm:5.2f} / {f.end_mm:5.2f} / {f.all_mm:5.2f} mm"
+            f"   {f.all_deg:5.2f} deg   (best frame alone {f.argmax_all_mm:5.2f} mm)"
+        )
+        print(
+            f"  {'':14s} instance IoU {f.push_iou:.2f} on the push frames, {f.synthetic_iou:.2f} on synthetic;"
+            f" {f.ms_per_frame:.0f} ms a frame (target < 100)"
+        )
+    return 0
+
+
 def cmd_bench_store(args: argparse.Namespace) -> int:
     from jenga_core.bench.store import bench_store
 
@@ -491,6 +517,12 @@ def _add_sim_commands(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_sim)
+    p = bench.add_parser("perception", help="pose error of pushed blocks from the rig camera, IoU, ms a frame")
+    p.add_argument("--seed", type=int, default=0, help="the tower")
+    p.add_argument("--pushes", type=_positive_int, default=3)
+    p.add_argument("--steps", type=_positive_int, default=30, help="samples a push at most")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_perception)
     p = bench.add_parser("store", help="trial database insert, read-back and query speed")
     p.add_argument("--samples", type=_positive_int, default=100_000)
     p.add_argument("--runs", type=_positive_int, default=10_000)

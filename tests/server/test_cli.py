@@ -138,6 +138,18 @@ def test_bench_store_prints_its_figures(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == [], "the benchmark cleans up its database"
 
 
+def test_bench_perception_prints_pose_errors_per_segmenter(tmp_path: Path) -> None:
+    proc = run_jenga(["bench", "perception", "--pushes", "1", "--steps", "8", "--json"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    doc = one_json_object(proc.stdout)
+    assert doc["pushes"] == 1 and doc["frames"] == 8
+    figures = doc["figures"]
+    assert isinstance(figures, dict) and {"ground truth", "classical"} <= set(figures)
+    exact = figures["ground truth"]
+    assert exact["push_iou"] == 1.0 and exact["all_mm"] < 2.0  # exact masks: the tracker alone
+    assert 0.0 < figures["classical"]["push_iou"] < 1.0 and figures["classical"]["ms_per_frame"] > 0
+
+
 def test_serve_binds_loopback_answers_and_refuses_a_taken_port(tmp_path: Path) -> None:
     taken = bound_socket("127.0.0.1", 0)
     port = taken.getsockname()[1]
