@@ -22,6 +22,7 @@ from jenga_core.inference.belief import ConceptInference
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.hma import HMAModel
 from jenga_core.store.store import StoreError, TrialStore, UnknownRunError
+from server.access import TokenGate
 from server.api.routes import jobs as jobs_routes
 from server.api.routes import lab, runs
 from server.api.routes import sessions as sessions_routes
@@ -110,7 +111,13 @@ def create_app(settings: Settings) -> FastAPI:
 
     if settings.frontend_dir.is_dir():
         app.mount("/", StaticFiles(directory=Path(settings.frontend_dir), html=True), name="dashboard")
+    if settings.token is not None:
+        app.add_middleware(TokenGate, token=settings.token.get_secret_value())
     return app
+
+
+VIEWER_HOST = "127.0.0.1"
+"""Where the live viewers listen, always."""
 
 
 def _watcher(settings: Settings) -> ConceptInference:
@@ -120,12 +127,14 @@ def _watcher(settings: Settings) -> ConceptInference:
 
 def _start_viewers(settings: Settings) -> tuple[ViserView, RerunLog]:
     """Both viewers on their configured ports (each fails clearly if its port is taken)."""
-    viser_view = ViserView(settings.host, settings.viser_port)
+    # loopback whatever the lab binds: the viewers have no token of their own (server/access.py)
+    host = VIEWER_HOST
+    viser_view = ViserView(host, settings.viser_port)
     try:
         rerun_log = RerunLog(
             settings.recordings_dir,
-            host=settings.host,
-            grpc_port=settings.rerun_grpc_port or free_port(settings.host),
+            host=host,
+            grpc_port=settings.rerun_grpc_port or free_port(host),
             web_port=settings.rerun_web_port,
         )
     except BaseException:

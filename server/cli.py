@@ -417,6 +417,7 @@ def cmd_bench_server(args: argparse.Namespace) -> int:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     _prepare_gl()
+    from server.access import is_loopback
     from server.app import create_app
     from server.serving import serve_forever
 
@@ -424,10 +425,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
     settings = base.model_copy(
         update={"host": args.host or base.host, "port": base.port if args.port is None else args.port}
     )
-    if settings.host not in ("127.0.0.1", "localhost", "::1"):
+    if not is_loopback(settings.host):
+        if settings.token is None:
+            raise SystemExit(
+                f"jenga: binding {settings.host} would open the lab to that network: set JENGA_TOKEN (16 characters"
+                " or more) and clients must send it (Authorization: Bearer <token>; a browser opens /?token=<token>)"
+            )
         print(
-            f"jenga: warning: binding {settings.host} exposes the lab, its viewers and every run to that"
-            " network with no access token (tokens are not implemented yet)",
+            f"jenga: {settings.host}: every request needs the token; the live viewers stay on 127.0.0.1"
+            " (reach them through an SSH tunnel)",
             file=sys.stderr,
         )
     print(

@@ -34,9 +34,13 @@ class LabError(RuntimeError):
 class LabClient:
     """The lab at ``base_url``; ``timeout`` seconds for each request (streams wait longer)."""
 
-    def __init__(self, base_url: str = "http://127.0.0.1:8000", timeout: float = 30.0) -> None:
+    def __init__(
+        self, base_url: str = "http://127.0.0.1:8000", timeout: float = 30.0, token: str | None = None
+    ) -> None:
+        """``token``: the lab's access token, when it has one (``JENGA_TOKEN`` on the server)."""
         self.base_url = base_url.rstrip("/")
-        self._http = httpx.Client(base_url=f"{self.base_url}/api/v1", timeout=timeout)
+        headers = {} if token is None else {"Authorization": f"Bearer {token}"}
+        self._http = httpx.Client(base_url=f"{self.base_url}/api/v1", timeout=timeout, headers=headers)
 
     def close(self) -> None:
         self._http.close()

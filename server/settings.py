@@ -10,7 +10,7 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -29,6 +29,9 @@ class Settings(BaseSettings):
     """``JENGA_HOST``: the address ``jenga serve`` binds (loopback by default)."""
     port: int = Field(default=8000, ge=1, le=65535)
     """``JENGA_PORT``: its port."""
+    token: SecretStr | None = None
+    """``JENGA_TOKEN``: the lab's access token (16 characters or more). Required to bind any
+    address but loopback; when set, every request must carry it (``server/access.py``)."""
     viewers: bool = True
     """``JENGA_VIEWERS``: start the live viewers (viser, rerun) with the server."""
     viser_port: int = Field(default=8080, ge=0, le=65535)
