@@ -279,6 +279,29 @@ def _quat_angle(q_now: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
 
 
+class SimulationUnstable(RuntimeError):  # noqa: N818 - reads as what happened
+    """The physics went unstable (NaN or runaway state, a block flung off): the step that
+    found it says where; the sim must be reset or rebuilt before it is stepped again."""
+
+
+_BAD_STATE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def _rotational_dofs(model: mujoco.MjModel) -> np.ndarray:
+    """(nv,) bool: which degrees of freedom turn (rad/s) rather than slide (m/s)."""
+    spin = np.zeros(model.nv, bool)
+    turns = {
+        mujoco.mjtJoint.mjJNT_FREE: (3, 6),
+        mujoco.mjtJoint.mjJNT_BALL: (0, 3),
+        mujoco.mjtJoint.mjJNT_HINGE: (0, 1),
+    }
+    for j in range(model.njnt):
+        span = turns.get(mujoco.mjtJoint(model.jnt_type[j]))
+        if span is not None:
+            spin[model.jnt_dofadr[j] + span[0] : model.jnt_dofadr[j] + span[1]] = True
+    return spin
+
+
 class TowerSim:
     """A simulated tower and probe, with named accessors.
 
@@ -311,6 +334,9 @@ class TowerSim:
         self._tip_geom = self.model.geom("fingertip_geom").id
         self._block_geom0 = self.model.geom(f"geom_{BlockId(0, Position.LEFT)}").id
         self._state_kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        spin = _rotational_dofs(self.model)
+        self._linear_dofs = np.flatnonzero(~spin)
+        self._angular_dofs = np.flatnonzero(spin)
         self.collision_repairs = 0
         """How many steps met a bogus deep contact and were repaired (see :meth:`step`)."""
         self._watchers: list[Callable[[TowerSim], None]] = []
@@ -335,17 +361,51 @@ class TowerSim:
         one block of it is lifted by a micrometre (far below any tolerance of the tower) and
         collision is run again, so that a bogus contact never reaches the solver.
         :attr:`collision_repairs` counts these repairs.
+
+        After each step the state is checked: a non-finite state (which MuJoCo would silently
+        reset to the initial tower), a speed above ``physics.max_speed`` or ``physics.max_spin``
+        or a coordinate beyond ``physics.max_distance`` raises :class:`SimulationUnstable` from
+        that step.
         """
         model, data = self.model, self.data
         limit = -self.physics.max_penetration
         watchers = self._watchers
+        max_speed, max_spin, max_distance = self.physics.max_speed, self.physics.max_spin, self.physics.max_distance
+        linear, angular = self._linear_dofs, self._angular_dofs
         for _ in range(n):
             mujoco.mj_step1(model, data)
             if data.ncon and data.contact.dist[: data.ncon].min() < limit:
                 self._repair_collision(limit)
             mujoco.mj_step2(model, data)
+            # NaN fails both comparisons, so "not <=" catches it too
+            qvel = data.qvel
+            if not (
+                np.abs(qvel[linear]).max() <= max_speed
+                and np.abs(qvel[angular]).max() <= max_spin
+                and np.abs(data.qpos).max() <= max_distance
+            ) or any(data.warning[w].number for w in _BAD_STATE):
+                self._unstable()
             for watcher in watchers:
                 watcher(self)
+
+    def _unstable(self) -> None:
+        model, data = self.model, self.data
+        bad = [str(w).split("_")[-1] for w in _BAD_STATE if data.warning[w].number]
+        for w in _BAD_STATE:  # counted once: a reset tower steps clean again
+            data.warning[w].number = 0
+        qpos, qvel = np.abs(data.qpos), np.abs(data.qvel)
+        if not np.abs(qpos).max() <= self.physics.max_distance:
+            index = int(np.argmax(np.where(np.isfinite(qpos), qpos, np.inf)))
+            joint = int(np.searchsorted(model.jnt_qposadr, index, side="right") - 1)
+            what = f"body {model.body(int(model.jnt_bodyid[joint])).name!r} at {qpos[index]:.3g} m"
+        else:
+            dof = int(np.argmax(np.where(np.isfinite(qvel), qvel, np.inf)))
+            what = f"body {model.body(int(model.dof_bodyid[dof])).name!r} at {qvel[dof]:.3g} m/s or rad/s"
+        raise SimulationUnstable(
+            f"the simulation went unstable at t = {self.time:.3f} s: {what}"
+            + (f", MuJoCo warnings {bad}" if bad else "")
+            + "; reset the session (or rebuild the tower) before going on"
+        )
 
     def watch(self, callback: Callable[[TowerSim], None]) -> Callable[[], None]:
         """Call ``callback(sim)`` after every physics step from now on (a live viewer, a

@@ -12,6 +12,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from jenga_core.sim.tower import TowerSim
 from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.settings import Settings
@@ -249,3 +250,38 @@ def test_an_evaluation_job_records_the_curve_and_its_figures(lab: tuple[TestClie
         assert arts[kind]["media_type"] == "image/png"
         png = client.get(f"/api/v1/runs/{run_id}/artifacts/{arts[kind]['id']}")
         assert png.status_code == 200 and png.content.startswith(b"\x89PNG"), kind
+
+
+def test_an_unstable_simulation_fails_its_run_keeps_its_data_and_the_session_resets(
+    lab: tuple[TestClient, FastAPI],
+) -> None:
+    client, app = lab
+    sid = _session(client, app, seed=11)
+    session = app.state.sessions.get(sid)
+    attach = session.attach
+
+    def attach_and_break(sim: TowerSim) -> None:  # the physics blows up 1.5 s into the tower
+        steps = 0
+
+        def corrupt(s: TowerSim) -> None:
+            nonlocal steps
+            steps += 1
+            if steps == 750:
+                s.data.qvel[0] = float("nan")
+
+        sim.watch(corrupt)
+        attach(sim)
+
+    session.attach = attach_and_break
+    try:
+        r = client.post("/api/v1/jobs/explorations", json={"session_id": sid, "towers": 1, "seed": 5})
+        done = _wait(app, r.json()["id"])
+    finally:
+        session.attach = attach
+    assert done["status"] == "failed" and "SimulationUnstable" in done["error"] and "unstable at t" in done["error"]
+    run = client.get(f"/api/v1/runs/{done['run_id']}").json()
+    assert run["status"] == "failed" and "unstable" in run["error"]
+    assert _store(app).count_samples(done["run_id"]) > 0  # what came before is kept
+    assert client.post(f"/api/v1/sessions/{sid}/reset").status_code == 202
+    again = client.post("/api/v1/jobs/explorations", json={"session_id": sid, "towers": 1, "seed": 5, "max_pushes": 2})
+    assert _wait(app, again.json()["id"])["status"] == "finished"
