@@ -21,7 +21,7 @@ from fastapi.staticfiles import StaticFiles
 from jenga_core.inference.belief import ConceptInference
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.hma import HMAModel
-from jenga_core.store.store import StoreError, TrialStore, UnknownRunError
+from jenga_core.store.store import StoreError, StoreUnavailable, TrialStore, UnknownRunError
 from server.access import TokenGate
 from server.api.routes import jobs as jobs_routes
 from server.api.routes import lab, runs
@@ -85,6 +85,10 @@ def create_app(settings: Settings) -> FastAPI:
     app = FastAPI(title="Jenga Lab", version=VERSION, lifespan=lifespan)
     for router in (runs.router, sessions_routes.router, jobs_routes.router, lab.router):
         app.include_router(router, prefix=API_PREFIX)
+
+    @app.exception_handler(StoreUnavailable)
+    async def store_unavailable(_: Request, exc: StoreUnavailable) -> JSONResponse:
+        return JSONResponse(status_code=503, content={"detail": str(exc)})
 
     @app.exception_handler(StoreError)
     async def store_error(_: Request, exc: StoreError) -> JSONResponse:

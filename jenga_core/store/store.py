@@ -15,9 +15,10 @@ import json
 import math
 import os
 import socket
+import sqlite3
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, select, update
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 from jenga_core.primitives.records import (
@@ -56,6 +58,39 @@ SAMPLE_WIDTH = sum(SAMPLE_VECTORS.values())
 
 class StoreError(ValueError):
     """Bad input to the store: nothing was written."""
+
+
+class StoreUnavailable(StoreError):  # noqa: N818 - reads as the state of the store
+    """The database refuses writes (its disk is full, or it is read-only): the write that met
+    it left nothing behind (its transaction rolled back); what was committed before stands."""
+
+
+_UNAVAILABLE = ("database or disk is full", "disk is full", "no space left", "readonly", "read-only", "disk i/o error")
+
+
+def _unavailable(exc: BaseException) -> bool:
+    text = str(exc).lower()
+    return isinstance(exc, OperationalError | sqlite3.OperationalError) and any(m in text for m in _UNAVAILABLE)
+
+
+class _WriteLock:
+    """One writer at a time; a write the database refuses (disk full, read-only) comes out as
+    :class:`StoreUnavailable` with what to do, instead of the driver's error."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> None:
+        self._lock.acquire()
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
+        self._lock.release()
+        if exc is not None and _unavailable(exc):
+            reason = str(getattr(exc, "orig", exc))
+            raise StoreUnavailable(
+                f"the trial database cannot be written ({reason}): free disk space or make it writable;"
+                " nothing of this write was kept, everything before it is"
+            ) from exc
 
 
 class RunCancelled(Exception):  # noqa: N818 - a request, not an error
@@ -170,7 +205,7 @@ class TrialStore:
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
-        self._write = threading.Lock()
+        self._write = _WriteLock()
         # The hot path (a push and its samples) runs pre-compiled statements through the
         # driver: SQLAlchemy's per-row parameter processing cost more than SQLite's insert.
         self._sample_cols = ["run_id", "push_id", "step", "time", "data"]
@@ -270,15 +305,22 @@ class TrialStore:
         try:
             yield run_id
         except KeyboardInterrupt:
-            self.close_run(run_id, db.RunStatus.CANCELLED, "interrupted from the keyboard")
+            self._close_after(run_id, db.RunStatus.CANCELLED, "interrupted from the keyboard")
             raise
         except RunCancelled as exc:
-            self.close_run(run_id, db.RunStatus.CANCELLED, str(exc) or "cancelled")
+            self._close_after(run_id, db.RunStatus.CANCELLED, str(exc) or "cancelled")
             raise
         except Exception as exc:
-            self.close_run(run_id, db.RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
+            self._close_after(run_id, db.RunStatus.FAILED, f"{type(exc).__name__}: {exc}")
             raise
         self.close_run(run_id, db.RunStatus.FINISHED)
+
+    def _close_after(self, run_id: int, status: db.RunStatus, error: str) -> None:
+        """Close a run whose block raised; if the database refuses even that, the run stays
+        ``running`` (to be marked interrupted when the store is next opened) and the block's
+        own exception is the one that propagates."""
+        with suppress(StoreUnavailable):
+            self.close_run(run_id, status, error)
 
     def recover_interrupted(self) -> list[int]:
         """Mark ``running`` runs whose writing process on this host is gone as interrupted."""
