@@ -4,7 +4,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install serve test lint typecheck clean system-deps browser-deps
+.PHONY: install serve test lint typecheck clean system-deps browser-deps soak
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -39,6 +39,10 @@ export JENGA_SCREENSHOTS ?= $(CURDIR)/data/screenshots
 
 test: lint typecheck browser-deps
 	$(VENV)/bin/pytest
+
+# 4 sessions exploring for 10 minutes under 20 clients: throughput, errors, samples lost, memory
+soak: install
+	$(VENV)/bin/jenga soak --sessions 4 --clients 20 --minutes 10
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -448,6 +448,35 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_soak(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    import tempfile
+
+    from server.soak import soak
+
+    print(
+        f"jenga soak: {args.sessions} sessions exploring, {args.clients} clients, {args.minutes:g} min", file=sys.stderr
+    )
+    with tempfile.TemporaryDirectory(prefix="jenga-soak-", dir=get_settings().data_dir) as tmp:
+        result = soak(Path(tmp), sessions=args.sessions, clients=args.clients, seconds=60 * args.minutes)
+    doc = {**asdict(result), "memory_settled": result.memory_settled}
+    if args.json:
+        _emit_json(doc)
+        return 0 if result.errors == 0 and result.samples_lost == 0 else 1
+    print(f"  throughput     {result.samples_per_second:.1f} samples/s over {result.seconds:.0f} s")
+    print("  per session    " + ", ".join(f"{r:.1f}" for r in result.per_session_samples_per_second) + " samples/s")
+    print(f"  jobs           {result.jobs_finished} finished, {result.jobs_failed} failed")
+    print(f"  clients        {result.requests} requests, {result.stream_drops} streams dropped mid-way")
+    print(f"  errors         {result.errors}" + (f" e.g. {result.error_examples[0]}" if result.errors else ""))
+    print(f"  samples lost   {result.samples_lost}")
+    mem = result.rss_mb
+    print(
+        f"  memory         {mem[0]:.0f} MB -> {mem[len(mem) * 2 // 3]:.0f} -> {mem[-1]:.0f} MB"
+        f" ({'settled' if result.memory_settled else 'still growing'})"
+    )
+    return 0 if result.errors == 0 and result.samples_lost == 0 else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jenga", description="Jenga Lab: see, feel, act.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -516,6 +545,13 @@ def _add_sim_commands(sub: Any) -> None:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("soak", help="sessions exploring side by side under clients reading the API and streams")
+    p.add_argument("--sessions", type=_positive_int, default=4)
+    p.add_argument("--clients", type=_positive_int, default=20)
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_soak)
 
     bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench_command", required=True)
     p = bench.add_parser("sim", help="push samples per second of the exploration loop, one core")

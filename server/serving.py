@@ -4,13 +4,37 @@ clients simply wait in the listen backlog."""
 
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import anyio
 import uvicorn
 from fastapi import FastAPI
+
+_GONE = (anyio.BrokenResourceError, anyio.ClosedResourceError)
+
+
+class DisconnectNoise(logging.Filter):
+    """Drops uvicorn's "Exception in ASGI application" when it is only an event-stream client
+    that went away: FastAPI 0.168's SSE keepalive task raises BrokenResourceError on every
+    normal disconnect (fastapi discussion #15725); the stream's own clean-up has run."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        while isinstance(exc, BaseExceptionGroup) and len(exc.exceptions) == 1:
+            exc = exc.exceptions[0]
+        if isinstance(exc, BaseExceptionGroup):
+            return not all(isinstance(e, _GONE) for e in exc.exceptions)
+        return not isinstance(exc, _GONE)
+
+
+def _quiet_disconnects() -> None:
+    log = logging.getLogger("uvicorn.error")
+    if not any(isinstance(f, DisconnectNoise) for f in log.filters):
+        log.addFilter(DisconnectNoise())
 
 
 def bound_socket(host: str = "127.0.0.1", port: int = 0) -> socket.socket:
@@ -28,6 +52,7 @@ def serving(app: FastAPI, host: str = "127.0.0.1", port: int = 0, stop_timeout: 
     """Serve ``app`` in a background thread; yields its base URL (``http://host:port``).
     On exit the server shuts down (the app's shutdown runs) within ``stop_timeout`` s."""
     sock = bound_socket(host, port)
+    _quiet_disconnects()
     server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, name="uvicorn", daemon=True)
     thread.start()
@@ -46,6 +71,7 @@ def serve_forever(app: FastAPI, host: str, port: int) -> None:
         sock = bound_socket(host, port)
     except OSError as exc:
         raise OSError(exc.errno, f"cannot bind {host}:{port}: {exc.strerror}") from exc
+    _quiet_disconnects()
     server = uvicorn.Server(uvicorn.Config(app, log_level="info", lifespan="on"))
     try:
         server.run(sockets=[sock])

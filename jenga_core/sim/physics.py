@@ -51,11 +51,14 @@ class PhysicsConfig:
     returns a 25 mm deep contact with a sideways normal, which shoots a block out of the
     tower. Steps that meet one are repaired (see ``TowerSim.step``)."""
     ls_tolerance: float = 0.01
-    max_speed: float = 20.0
-    """A speed above this (m/s, any block or the probe) is the simulation going unstable, not a
-    falling tower: over 6 explored towers with drops and topples blocks reached 2.2 m/s."""
-    max_spin: float = 1000.0
-    """An angular speed above this (rad/s) is instability: a dropped block spun at up to 105."""
+    max_speed: float = 1000.0
+    """A speed above this (m/s, any block or the probe) is the simulation running away. Far above
+    real motion (6 explored towers with drops and topples: 2.2 m/s at most) and above the
+    harmless one-step contact spikes of a grasp (55 m/s seen in a game); a block flung off more
+    slowly is caught by ``max_distance`` a step or two later."""
+    max_spin: float = 10000.0
+    """An angular speed above this (rad/s) is the simulation running away (a dropped block spun at
+    up to 105)."""
     max_distance: float = 2.0
     """A block this far (metres) from the tower's axis, or any coordinate this large, has been
     flung off by an instability (a toppled tower's blocks land within half a metre)."""

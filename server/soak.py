@@ -1,0 +1,174 @@
+"""``jenga soak`` (``make soak``): sessions exploring side by side for minutes while clients read
+the API and the event streams, as a lab running for days would be used.
+
+Each session runs explorations back to back; each client loops over the run list, a session's
+live state, the job list and a job's event stream (read for a moment, then dropped mid-stream,
+as a browser tab closed). Printed: throughput (samples a second, all sessions and each), errors
+(5xx answers, failed requests, failed jobs), samples lost (samples a job streamed against
+samples its run holds, for every finished job: must be 0), and the server's memory over time
+(resident set size; "stops growing" when the last third grew under 5% of its start).
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+from fastapi import FastAPI
+
+from server.app import create_app
+from server.serving import serving
+from server.settings import Settings
+
+
+@dataclass(frozen=True)
+class SoakResult:
+    sessions: int
+    clients: int
+    seconds: float
+    samples: int
+    samples_per_second: float
+    per_session_samples_per_second: list[float]
+    jobs_finished: int
+    jobs_failed: int
+    requests: int
+    stream_drops: int
+    errors: int
+    error_examples: list[str]
+    samples_lost: int
+    rss_mb: list[float] = field(default_factory=list)
+    """Resident memory of this process (server and clients), sampled evenly over the soak."""
+
+    @property
+    def memory_settled(self) -> bool:
+        """The last third of the soak grew the memory by under 5% of its size then."""
+        if len(self.rss_mb) < 3:
+            return False
+        third = self.rss_mb[len(self.rss_mb) * 2 // 3]
+        return self.rss_mb[-1] - third < 0.05 * third
+
+
+def _rss_mb() -> float:
+    with open(f"/proc/{os.getpid()}/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+@dataclass
+class _Tally:
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    requests: int = 0
+    drops: int = 0
+    errors: list[str] = field(default_factory=list)
+
+    def error(self, what: str) -> None:
+        with self.lock:
+            self.errors.append(what)
+
+
+def _client(url: str, sessions: list[int], stop: threading.Event, tally: _Tally, seed: int) -> None:
+    rng = random.Random(seed)
+    with httpx.Client(base_url=f"{url}/api/v1", timeout=30) as http:
+        while not stop.is_set():
+            try:
+                calls = [("/runs", {"limit": 50}), (f"/sessions/{rng.choice(sessions)}/live", {}), ("/jobs", {})]
+                for path, params in calls:
+                    r = http.get(path, params=params)
+                    with tally.lock:
+                        tally.requests += 1
+                    if r.status_code >= 500:
+                        tally.error(f"{r.status_code} on {path}: {r.text[:200]}")
+                running = [j["id"] for j in http.get("/jobs", params={"status": "running"}).json()]
+                if running:
+                    with http.stream("GET", f"/jobs/{rng.choice(running)}/events") as stream:
+                        for n, _line in enumerate(stream.iter_lines()):
+                            if n > rng.randint(5, 200) or stop.is_set():
+                                break  # dropped mid-stream, as a closed tab
+                    with tally.lock:
+                        tally.drops += 1
+            except httpx.HTTPError as exc:
+                tally.error(f"{type(exc).__name__}: {exc}")
+
+
+def _account(app: FastAPI, jobs: dict[int, list[int]], wall: float, tally: _Tally) -> tuple[list[float], int, int, int]:
+    """Per session samples a second; jobs finished and failed; samples lost by finished jobs."""
+    per_session, finished, failed, lost = [], 0, 0, 0
+    store = app.state.store
+    for job_ids in jobs.values():
+        samples = 0
+        for job_id in job_ids:
+            job = app.state.jobs.get(job_id)
+            samples += job.samples
+            finished += job.status == "finished"
+            failed += job.status == "failed"
+            if job.status == "failed":
+                tally.error(f"job {job_id} failed: {job.error}")
+            if job.status == "finished" and job.run_id is not None:
+                lost += max(0, job.samples - store.count_samples(job.run_id))
+        per_session.append(samples / wall)
+    return per_session, finished, failed, lost
+
+
+def soak(folder: Path, *, sessions: int = 4, clients: int = 20, seconds: float = 600.0) -> SoakResult:
+    """Run the soak in ``folder`` (a fresh lab there); see the module."""
+    settings = Settings(data_dir=folder, viewers=False, max_sessions=sessions)
+    app = create_app(settings)
+    tally = _Tally()
+    stop = threading.Event()
+    rss: list[float] = []
+    with serving(app) as url, httpx.Client(base_url=f"{url}/api/v1", timeout=60) as http:
+        ids = [http.post("/sessions", json={"kind": "sim", "seed": k}).json()["id"] for k in range(sessions)]
+        for sid in ids:
+            app.state.sessions.get(sid).ready.result(timeout=120)
+        jobs: dict[int, list[int]] = {sid: [] for sid in ids}
+        threads = [
+            threading.Thread(target=_client, args=(url, ids, stop, tally, k), daemon=True) for k in range(clients)
+        ]
+        t0 = time.monotonic()
+        for t in threads:
+            t.start()
+        seed = 0
+        while (now := time.monotonic()) - t0 < seconds:
+            for sid in ids:  # keep every session exploring
+                last = jobs[sid][-1] if jobs[sid] else None
+                if last is None or app.state.jobs.get(last).terminal:
+                    seed += 1
+                    body = {"session_id": sid, "towers": 1, "seed": seed}
+                    jobs[sid].append(http.post("/jobs/explorations", json=body).json()["id"])
+            if not rss or now - t0 >= len(rss) * seconds / 30:
+                rss.append(_rss_mb())
+            app.state.jobs.get(jobs[ids[0]][-1]).ended.wait(0.5)
+        wall = time.monotonic() - t0
+        stop.set()
+        for t in threads:
+            t.join(60)
+        for sid in ids:
+            for job_id in jobs[sid]:
+                app.state.jobs.cancel(job_id)
+        for sid in ids:
+            for job_id in jobs[sid]:
+                app.state.jobs.get(job_id).ended.wait(120)
+        rss.append(_rss_mb())
+        per_session, finished, failed, lost = _account(app, jobs, wall, tally)
+    total = int(sum(per_session) * wall + 0.5)
+    return SoakResult(
+        sessions=sessions,
+        clients=clients,
+        seconds=wall,
+        samples=total,
+        samples_per_second=total / wall,
+        per_session_samples_per_second=per_session,
+        jobs_finished=finished,
+        jobs_failed=failed,
+        requests=tally.requests,
+        stream_drops=tally.drops,
+        errors=len(tally.errors),
+        error_examples=tally.errors[:5],
+        samples_lost=lost,
+        rss_mb=rss,
+    )
