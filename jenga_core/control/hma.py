@@ -19,12 +19,17 @@ belief, and plans with :func:`jenga_core.control.mpc.plan` from the belief's sta
 Observation noise: by default (``noise_rng=None``) the controller sees the states exactly, as
 the paper's simulated robot did. Given a generator it adds Gaussian noise with
 ``InferenceConfig.observation_std()`` to every state it observes, while the simulation's
-physics keeps the ground truth, as the real robot's noisy sensing would.
+physics keeps the ground truth, as the real robot's noisy sensing would. Given a
+:class:`StateObserver` (``observer``), the controller sees whatever the observer estimates
+instead (a robot session's perception and sensors; ``noise_rng`` is then unused): told of each
+push as it starts (``begin_push``), asked for each state the policy sees (``observe``) and for
+the state after the push's last sample (``end_push``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -35,6 +40,26 @@ from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.push import PushObservation, PushPolicy
 from jenga_core.primitives.records import PushRecord
 from jenga_core.sim.blocks import BlockId
+
+
+class StateObserver(Protocol):
+    """What the controller sees of the pushes instead of the true states: an estimator of the
+    state ``s_t`` (9,) (records.STATE_FIELDS, push frame, SI units) from sensors."""
+
+    def begin_push(self, block: BlockId) -> None:
+        """A push of ``block`` starts (before its pre-contact motion)."""
+        ...
+
+    def observe(self, obs: PushObservation) -> np.ndarray:
+        """The estimate (9,) of the state ``obs.state`` before the policy acts at step ``obs.step``
+        (``obs.state`` is the truth: an emulator's observer may use it only for what its sensors
+        measure, never as the estimate itself)."""
+        ...
+
+    def end_push(self, record: PushRecord) -> np.ndarray | None:
+        """The push has ended: the estimate (9,) of the state after its last sample
+        (``record.samples[-1].next_state``), or None when it had no samples."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -79,6 +104,7 @@ class HMAController:
         inference: ConceptInference,
         config: HMAConfig | None = None,
         noise_rng: np.random.Generator | None = None,
+        observer: StateObserver | None = None,
     ) -> None:
         if not model.uses_concepts:
             raise ValueError("the HMA controller needs a model that uses concepts")
@@ -86,6 +112,7 @@ class HMAController:
         self.inference = inference
         self.config = config or HMAConfig()
         self.noise_rng = noise_rng
+        self.observer = observer
         self.rng = np.random.default_rng(self.config.mpc.seed)
         self._obs_std = inference.config.observation_std()
         self._obs_var = self._obs_std**2
@@ -103,6 +130,8 @@ class HMAController:
     # -- PushPolicy --------------------------------------------------------------------
     def start(self, block: BlockId) -> float:
         self._reset()
+        if self.observer is not None:
+            self.observer.begin_push(block)
         return self.config.mpc.start_contact
 
     def observe(self, state: np.ndarray) -> np.ndarray:
@@ -113,7 +142,7 @@ class HMAController:
         return s + self.noise_rng.normal(0.0, 1.0, s.shape) * self._obs_std
 
     def act(self, obs: PushObservation) -> np.ndarray:
-        y = self.observe(obs.state)
+        y = self.observe(obs.state) if self.observer is None else np.asarray(self.observer.observe(obs), dtype=float)
         if self._buffer is None:
             self._buffer = PushBuffer(y)
         else:
@@ -157,7 +186,14 @@ class HMAController:
 
     def end_push(self, record: PushRecord) -> np.ndarray | None:
         """The push's belief trace, with the belief after its last sample (a push that ended
-        by force limit or extraction was not asked for an action after it)."""
+        by force limit or extraction was not asked for an action after it). With an observer,
+        the observer is told the push has ended and gives that last state."""
+        if self.observer is not None:
+            final = self.observer.end_push(record)
+            if final is not None and self._buffer is not None and len(self.beliefs) == len(record.samples):
+                self._buffer.append(self._last_action, np.asarray(final, dtype=float))
+                self.beliefs.append(self.inference.posterior(self._buffer))
+            return self.belief_trace()
         if self._buffer is not None and record.samples and len(self.beliefs) == len(record.samples):
             self._buffer.append(self._last_action, self.observe(record.samples[-1].next_state))
             self.beliefs.append(self.inference.posterior(self._buffer))
