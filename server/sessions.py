@@ -1,9 +1,12 @@
 """Sessions: a sim (or robot) rig the server owns, with one worker thread that runs every
 command sent to it, in order (build the tower, reset it, run a job).
 
-A *sim* session observes the tower exactly; a *robot* session puts the sensing layer's noise
-model (``jenga_core.sim.sensing.NoiseConfig``) between the rig and the controller in games.
-Vision comes with the robot interface of a later issue.
+A *sim* session observes the tower exactly; in a *robot* session's games the controller sees
+and feels: the pushed block's pose from the rig camera (segmented, tracked), the wrist force
+through its noise and low-pass filter, the robot's own pose with its noise
+(``jenga_core.robot.perceived.PerceivedState``, built per game by ``jenga_core.experiments.play.
+Games``), and the camera images with their segmentation go to the live viewers that show them
+(:meth:`Session.camera`). Games are scored on the simulation, the ground truth, either way.
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ import numpy as np
 
 from jenga_core.concepts.concept import Concept
 from jenga_core.experiments.monitor import StepInfo
+from jenga_core.experiments.play import CameraView
 from jenga_core.primitives.records import STATE_FIELDS
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.tower import TowerSim
-from server.live.events import LiveSink
+from server.live.events import CameraEvent, LiveSink, camera_sinks
 from server.live.hub import FramePublisher
 from server.schemas import SessionKindName as SessionKind
 from server.schemas import SessionStatus
@@ -178,6 +182,24 @@ class Session:
         if self._publisher is not None:
             self._publisher.pushed = info.block
             self._publisher.belief = None if belief is None else np.asarray(belief, dtype=float)
+
+    def camera(self, view: CameraView) -> None:
+        """A camera image of the running job's push (called on the worker): to every live viewer
+        that shows camera images. Never raises into the game."""
+        event = CameraEvent(
+            run_id=view.run_id,
+            push=view.push,
+            sample=view.step,
+            global_sample=view.sample,
+            patch=view.patch,
+            labels=view.labels,
+            tracked=view.tracked,
+        )
+        for sink in camera_sinks(self.sink):
+            try:
+                sink.camera(event)
+            except Exception:
+                log.exception("camera sink %s failed", type(sink).__name__)
 
     def close(self) -> None:
         """Stop the worker after what is queued, and take the tower off the viewers."""

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -56,6 +57,18 @@ class Settings(BaseSettings):
     """``JENGA_FRONTEND_DIR``: the dashboard's files, served at ``/``."""
     shipped_model: Path = Field(default=Path(__file__).resolve().parent.parent / "data" / "models" / "hma-default")
     """``JENGA_SHIPPED_MODEL``: the small trained HMA model the lab ships (``--model shipped``)."""
+    perception_weights: Path = Field(
+        default=Path(__file__).resolve().parent.parent / "data" / "perception" / "segnet.npz"
+    )
+    """``JENGA_PERCEPTION_WEIGHTS``: the learned segmenter's weights (SegNet ``.npz``) robot sessions
+    see with; when the file is missing they segment with the classical OpenCV baseline."""
+    robot_observation: Literal["perception", "noise"] = "perception"
+    """``JENGA_ROBOT_OBSERVATION``: what a robot session's games see: ``perception`` (the rig camera
+    segmented and tracked, the filtered force, the robot's own pose) or ``noise`` (the true states
+    plus the sensing layer's Gaussian noise, as before issue 7)."""
+    camera_every: int = Field(default=5, ge=1, le=1000)
+    """``JENGA_CAMERA_EVERY``: a robot session's camera image (with its segmentation) goes to the
+    run's rerun recording every this many samples of a push."""
 
     @property
     def database(self) -> str:

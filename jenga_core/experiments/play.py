@@ -1,7 +1,20 @@
-"""A game series: the HMA controller plays unseen towers, recorded with its beliefs."""
+"""A game series: the HMA controller plays unseen towers, recorded with its beliefs.
+
+How the controller sees the pushes (:attr:`PlayRequest.observation`): the true states (a sim
+session), the true states plus Gaussian observation noise (``noise``), or the perceived state
+(``perception``: a robot session that sees and feels). Perception builds, per game, a
+:class:`~jenga_core.robot.perceived.PerceivedState` on the game's tower: the pushed block's pose
+from the rig camera (segmented by the request's segmenter, tracked by template matching and
+Viterbi), the force through the wrist sensor's noise and low-pass filter, the robot's own pose
+with its noise; the inference then assumes the measured observation noise
+(:data:`PERCEIVED_OBSERVATION_STD`). Games are scored on the simulation (the ground truth) either
+way.
+"""
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
@@ -10,32 +23,66 @@ import numpy as np
 from scipy import stats
 
 from jenga_core.concepts.concept import Concept
-from jenga_core.control.hma import HMAConfig, HMAController
+from jenga_core.control.hma import HMAConfig, HMAController, StateObserver
 from jenga_core.experiments.monitor import Monitor, PushCounter, QuietMonitor, StepInfo, check_stop, run_in_order
 from jenga_core.game.exploration import tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.play import GameRecord, PlayConfig, play_game, table1_counts
+from jenga_core.inference.belief import ConceptInference, InferenceConfig
 from jenga_core.inference.exact import ExactInference, FilteredInference
 from jenga_core.models.hma import HMAModel
+from jenga_core.perception.classical import ClassicalSegmenter
+from jenga_core.perception.segment import Segmenter
+from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
 from jenga_core.primitives.push import PushObservation
-from jenga_core.primitives.records import PushRecord
+from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, PushRecord
+from jenga_core.robot.perceived import MeasuredInferenceConfig, PerceivedConfig, PerceivedState
+from jenga_core.sim.tower import TowerSim
 from jenga_core.store.recording import GameRecorder
-from jenga_core.store.schema import RunKind, SessionKind
+from jenga_core.store.schema import RunKind, SessionKind, StepKind
 from jenga_core.store.store import StoreError, TrialStore
 
 PLAY_SEED = 1000
 """Default seed of the test towers: apart from exploration's seeds (0, 1, ...)."""
 
 Engine = Literal["window", "hmm"]
+SegmenterName = Literal["exact", "classical", "segnet"]
+"""How perception segments the camera patch: MuJoCo's exact instance masks (the upper bound of
+perception), the OpenCV baseline, or the learned network (weights from a file)."""
+
+PERCEIVED_OBSERVATION_STD: tuple[float, ...] = (
+    2.97e-3,
+    2.62e-3,
+    7.0e-4,
+    0.0727,
+    0.189,
+    0.0835,
+    6.9e-5,
+    1.04e-4,
+    9.7e-5,
+)
+"""The observation noise (std, STATE_FIELDS order: q_x, q_y, q_z m, q_theta rad, f_x, f_y N, p m,
+J_x, J_y m) the inference assumes when playing from perceived state: the RMS error of
+:class:`~jenga_core.robot.perceived.PerceivedState`'s estimates against the truth, measured with
+``measure_perception`` on calibration tower 999 with exact masks (issue 7). A learned or
+classical segmenter errs more than exact masks; this is the measured floor."""
+
+PERCEPTION_KEYS = tuple(f"perceived_error_rms/{name}" for name in STATE_FIELDS)
+"""Metric keys of a perception game run: per push (step = the push's ordinal in the run), the RMS
+of the perceived estimate minus the truth over the push's observed states, per state field, SI."""
 
 
 @dataclass(frozen=True)
 class PlayRequest:
     """Play ``towers`` new towers from ``seed`` with the model in ``model_dir``.
 
-    ``noise``: the controller sees states through observation noise (a robot session);
-    ``inference``: the window engine or the HMM filter; ``expected_max``: probe each tower for
-    its movable playable blocks first (the score's ceiling); ``workers``: games side by side.
+    ``noise``: the controller sees the true states plus Gaussian observation noise;
+    ``perception``: it sees the perceived state instead (camera, filtered force, own pose; see the
+    module docstring), segmented by ``segmenter`` (``segmenter_weights``: the SegNet file, needed
+    for ``segnet``) and inferred with ``observation_std`` (9,) as the observation noise;
+    neither: the true states. ``inference``: the window engine or the HMM filter;
+    ``expected_max``: probe each tower for its movable playable blocks first (the score's
+    ceiling); ``workers``: games side by side.
     """
 
     model_dir: Path
@@ -48,6 +95,10 @@ class PlayRequest:
     workers: int = 1
     model_run: int | None = None
     controller: HMAConfig = field(default_factory=HMAConfig)
+    perception: bool = False
+    segmenter: SegmenterName = "classical"
+    segmenter_weights: Path | None = None
+    observation_std: tuple[float, ...] = PERCEIVED_OBSERVATION_STD
 
     def __post_init__(self) -> None:
         if not 1 <= self.towers <= 1000:
@@ -58,10 +109,37 @@ class PlayRequest:
             raise ValueError(f"max_pushes must be at least 1, got {self.max_pushes}")
         if self.inference not in ("window", "hmm"):
             raise ValueError(f"inference must be 'window' or 'hmm', got {self.inference!r}")
+        if self.noise and self.perception:
+            raise ValueError("noise and perception exclude each other: the controller sees one or the other")
+        if self.segmenter not in ("exact", "classical", "segnet"):
+            raise ValueError(f"segmenter must be 'exact', 'classical' or 'segnet', got {self.segmenter!r}")
+        if self.perception and self.segmenter == "segnet" and self.segmenter_weights is None:
+            raise ValueError("the segnet segmenter needs segmenter_weights (its .npz file)")
+        if self.perception:
+            self.inference_config()  # validates observation_std
 
     @property
     def config(self) -> PlayConfig:
         return PlayConfig(max_pushes=self.max_pushes)
+
+    @property
+    def observation(self) -> Literal["exact", "noise", "perception"]:
+        """What the controller sees: the true states, them with Gaussian noise, or perception."""
+        return "perception" if self.perception else "noise" if self.noise else "exact"
+
+    def inference_config(self) -> InferenceConfig | None:
+        """The inference model of the games: with perception, the default one with its observation
+        noise set to ``observation_std``; otherwise None (the default)."""
+        if not self.perception:
+            return None
+        base = InferenceConfig()
+        return MeasuredInferenceConfig(
+            window=base.window,
+            concentration=base.concentration,
+            noise=base.noise,
+            min_std=base.min_std,
+            std=tuple(float(x) for x in self.observation_std),
+        )
 
     def params(self) -> dict[str, Any]:
         return {
@@ -70,11 +148,37 @@ class PlayRequest:
             "model_run": self.model_run,
             "towers": self.towers,
             "tower_seeds": tower_seeds(self.seed, self.towers),
-            "observation_noise": self.noise,
+            "observation_noise": self.noise or self.perception,
+            "observation": self.observation,
+            "perception": self.perception,
+            "segmenter": self.segmenter if self.perception else None,
+            "segmenter_weights": str(self.segmenter_weights) if self.perception and self.segmenter_weights else None,
+            "observation_std": list(self.observation_std) if self.perception else None,
             "config": asdict(self.config),
             "controller": asdict(self.controller),
             "inference": self.inference,
         }
+
+
+def segmenter_factory(name: SegmenterName, weights: Path | None = None) -> Callable[[], Segmenter | None]:
+    """What makes a game's segmenter (one per game: the learned one is not thread-safe): ``exact``
+    (None: MuJoCo's masks), ``classical`` or ``segnet`` (its weights read from ``weights`` now, so
+    a bad file fails here with a ValueError naming it; each game gets its own network)."""
+    if name == "exact":
+        return lambda: None
+    if name == "classical":
+        return ClassicalSegmenter
+    if name != "segnet":
+        raise ValueError(f"unknown segmenter {name!r}")
+    if weights is None:
+        raise ValueError("the segnet segmenter needs its weights file")
+    path = Path(weights)
+    load_segnet(path)  # ValueError on a file it cannot read
+
+    def make() -> Segmenter:
+        return SegNetSegmenter(load_segnet(path)[0])
+
+    return make
 
 
 def model_folder(store: TrialStore, spec: str, shipped: Path) -> tuple[Path, int | None]:
@@ -101,49 +205,158 @@ def run_model_folder(store: TrialStore, run_id: int) -> Path:
 
 
 def controller_for(
-    model: HMAModel, seed: int, noise: bool, config: HMAConfig, engine: Engine = "window"
+    model: HMAModel,
+    seed: int,
+    noise: bool,
+    config: HMAConfig,
+    engine: Engine = "window",
+    *,
+    inference: InferenceConfig | None = None,
+    observer: StateObserver | None = None,
 ) -> HMAController:
     """An HMA controller of one game over a loaded model (its BNN is read-only: games share
-    it); the observation-noise and MPC streams are drawn independently from ``seed``."""
-    inference = ExactInference(model.dynamics) if engine == "window" else FilteredInference(model.dynamics)
+    it); the observation-noise and MPC streams are drawn independently from ``seed``.
+    ``inference``: the inference model (None: the default); ``observer``: what the controller
+    sees instead of the true states (then ``noise`` must be False)."""
+    if noise and observer is not None:
+        raise ValueError("a controller sees either noisy true states or an observer's estimates, not both")
+    engine_: ConceptInference
+    if engine == "window":
+        engine_ = ExactInference(model.dynamics, inference)
+    else:
+        engine_ = FilteredInference(model.dynamics, inference)
     noise_seed, mpc_seed = np.random.SeedSequence(seed).spawn(2)
     rng = np.random.default_rng(noise_seed) if noise else None
     cfg = replace(config, mpc=replace(config.mpc, seed=int(mpc_seed.generate_state(1)[0])))
-    return HMAController(model.dynamics, inference, cfg, noise_rng=rng)
+    return HMAController(model.dynamics, engine_, cfg, noise_rng=rng, observer=observer)
+
+
+@dataclass(frozen=True, eq=False)
+class CameraView:
+    """What the robot's camera saw at one push sample, for live viewers.
+
+    ``patch`` (280, 280, 3) uint8 RGB: the crop of the rig camera's image around the pushed block
+    that the segmenter was handed; ``labels`` (280, 280) int32 its instance labels (0 the
+    background); ``tracked`` (280, 280) bool the pushed block's silhouette at the tracker's
+    smoothed pose; ``run_id`` the run, ``push`` the push's ordinal in the run, ``step`` the step
+    within the push, ``sample`` the sample's index in the run (the order the monitor was told of
+    samples in), ``block`` the pushed block's index (layer-major).
+    """
+
+    run_id: int
+    push: int
+    step: int
+    sample: int
+    block: int
+    patch: np.ndarray
+    labels: np.ndarray
+    tracked: np.ndarray
+
+
+CameraTap = Callable[[CameraView], None]
+
+
+class _KeepingPatch:
+    """A :class:`Segmenter` that keeps the last patch it was handed (for the camera view)."""
+
+    def __init__(self, inner: Segmenter) -> None:
+        self.inner = inner
+        self.patch: np.ndarray | None = None
+
+    def segment(self, patch: np.ndarray) -> np.ndarray:
+        self.patch = patch
+        return self.inner.segment(patch)
+
+
+class _Count:
+    """A thread-safe counter: :meth:`take` returns the value and adds one."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._value = 0
+
+    def take(self) -> int:
+        with self._lock:
+            value = self._value
+            self._value += 1
+            return value
 
 
 class _Recorder(GameRecorder):
     def __init__(
-        self, store: TrialStore, run_id: int, names: tuple[str, ...], monitor: Monitor, counter: PushCounter
+        self,
+        store: TrialStore,
+        run_id: int,
+        names: tuple[str, ...],
+        monitor: Monitor,
+        counter: PushCounter,
+        *,
+        observer: PerceivedState | None = None,
     ) -> None:
         super().__init__(store, run_id, names)
         self.monitor = monitor
         self.counter = counter
+        self.observer = observer
+        self._seen = 0
 
     def pushed(self, record: PushRecord, beliefs: np.ndarray | None) -> None:
         super().pushed(record, beliefs)
+        if self.observer is not None:
+            self._log_perception(self.counter.value)
         self.counter.add()
         check_stop(self.monitor)
 
+    def _log_perception(self, push: int) -> None:
+        """The RMS error of the push's perceived states against the truth (PERCEPTION_KEYS)."""
+        assert self.observer is not None
+        seen = self.observer.samples[self._seen :]
+        self._seen = len(self.observer.samples)
+        if not seen:
+            return
+        errors = np.array([s.estimate - s.truth for s in seen]).reshape(-1, STATE_DIM)
+        rms = np.sqrt(np.mean(errors * errors, axis=0))
+        for key, value in zip(PERCEPTION_KEYS, rms, strict=True):
+            self.store.log_metric(self.run_id, key, float(value), push, StepKind.PUSH)
+
 
 class Games:
-    """Load the model and open the run with :meth:`open` (a bad model records nothing), then
-    :meth:`run`; returns each game with its expected maximum."""
+    """Load the model (and, with perception, the segmenter) and open the run with :meth:`open` (a
+    bad model or weights file records nothing), then :meth:`run`; returns each game with its
+    expected maximum.
+
+    With perception, ``camera`` (if given) is handed a :class:`CameraView` every
+    ``camera_every`` samples of each push (its first included), on the worker that steps the
+    game: it must return quickly. The monitor's :class:`StepInfo` then carries the perceived
+    state (what the robot saw), and each push's perception error is logged as metrics
+    (:data:`PERCEPTION_KEYS`).
+    """
 
     kind = RunKind.GAME
     unit = "game"
 
-    def __init__(self, store: TrialStore, request: PlayRequest) -> None:
+    def __init__(
+        self, store: TrialStore, request: PlayRequest, camera: CameraTap | None = None, camera_every: int = 5
+    ) -> None:
+        if camera_every < 1:
+            raise ValueError(f"camera_every must be at least 1, got {camera_every}")
         self.store = store
         self.request = request
+        self.camera = camera
+        self.camera_every = camera_every
         self.run_id: int | None = None
         self.model: HMAModel | None = None
+        self._segmenter: Callable[[], Segmenter | None] | None = None
 
     def open(self, code_version: str = "unknown", session: SessionKind = SessionKind.SIM) -> int:
         try:
             self.model = HMAModel.load(self.request.model_dir)
         except (OSError, ValueError, KeyError) as exc:
             raise StoreError(f"cannot load the model in {self.request.model_dir}: {exc}") from exc
+        if self.request.perception:
+            try:
+                self._segmenter = segmenter_factory(self.request.segmenter, self.request.segmenter_weights)
+            except (OSError, ValueError) as exc:
+                raise StoreError(f"cannot load the {self.request.segmenter} segmenter: {exc}") from exc
         self.run_id = self.store.open_run(
             RunKind.GAME, self.request.params(), seed=self.request.seed, code_version=code_version, session=session
         )
@@ -158,26 +371,90 @@ class Games:
         config = req.config
         mon.opened(run_id, req.towers, self.unit)
         counter = PushCounter()
+        samples = _Count()
+        inference = req.inference_config()
 
         def one(tower_seed: int) -> tuple[GameRecord, int | None]:
-            controller = controller_for(model, tower_seed, req.noise, req.controller, req.inference)
-            expected = None
-            if req.expected_max:
-                stats = probe_tower(tower_seed, ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0))
-                expected = round(stats.movable_fraction * len(stats.blocks))
-            recorder = _Recorder(self.store, run_id, names, mon, counter)
+            observer, keeping = self._observer(tower_seed)
+            try:
+                controller = controller_for(
+                    model, tower_seed, req.noise, req.controller, req.inference, inference=inference, observer=observer
+                )
+                expected = None
+                if req.expected_max:
+                    probe = ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0)
+                    stats = probe_tower(tower_seed, probe)
+                    expected = round(stats.movable_fraction * len(stats.blocks))
+                recorder = _Recorder(self.store, run_id, names, mon, counter, observer=observer)
 
-            def tap(obs: PushObservation, action: np.ndarray) -> None:
-                check_stop(mon)
-                belief = controller.beliefs[-1].probs if controller.beliefs else None
-                mon.stepped(StepInfo(counter.value, obs.step, obs.block.index, obs.state, action, belief))
+                def watch(sim: TowerSim) -> None:
+                    if observer is not None:
+                        observer.attach(sim)
+                    mon.watch(sim)
 
-            game = play_game(tower_seed, controller, config, recorder, expected_max=expected, watch=mon.watch, tap=tap)
+                def tap(obs: PushObservation, action: np.ndarray) -> None:
+                    check_stop(mon)
+                    belief = controller.beliefs[-1].probs if controller.beliefs else None
+                    state = obs.state
+                    if observer is not None and observer.samples:
+                        seen = observer.samples[-1]
+                        if seen.block == obs.block and seen.step == obs.step:
+                            state = seen.estimate  # what the robot saw
+                    sample = samples.take()
+                    push = counter.value
+                    mon.stepped(StepInfo(push, obs.step, obs.block.index, state, action, belief))
+                    if observer is not None and keeping is not None and obs.step % self.camera_every == 0:
+                        self._show(obs, observer, keeping, run_id=run_id, push=push, sample=sample)
+
+                game = play_game(tower_seed, controller, config, recorder, expected_max=expected, watch=watch, tap=tap)
+            finally:
+                if observer is not None:
+                    observer.close()
             return game, expected
 
         with self.store.closing(run_id):
             check_stop(mon)
             return run_in_order(one, tower_seeds(req.seed, req.towers), req.workers, mon)
+
+    def _observer(self, tower_seed: int) -> tuple[PerceivedState | None, _KeepingPatch | None]:
+        """A game's perceived-state observer (None without perception), its sensor noise seeded by
+        the tower's seed, and the segmenter wrapper that keeps the camera patch (None when no
+        camera view is asked for, or with exact masks: no image is segmented)."""
+        if not self.request.perception:
+            return None, None
+        if self._segmenter is None:
+            raise RuntimeError("open the games before running them")
+        segmenter = self._segmenter()
+        keeping = _KeepingPatch(segmenter) if segmenter is not None and self.camera is not None else None
+        observer = PerceivedState(keeping or segmenter, PerceivedConfig(seed=tower_seed))
+        return observer, keeping
+
+    def _show(
+        self,
+        obs: PushObservation,
+        observer: PerceivedState,
+        keeping: _KeepingPatch,
+        *,
+        run_id: int,
+        push: int,
+        sample: int,
+    ) -> None:
+        tracker, patch, labels = observer.tracker, keeping.patch, observer.last_labels
+        if self.camera is None or tracker is None or patch is None or labels is None:
+            return
+        tracked = np.asarray(tracker.overlay(tracker.states()[-1]), dtype=bool)
+        self.camera(
+            CameraView(
+                run_id=run_id,
+                push=push,
+                step=obs.step,
+                sample=sample,
+                block=obs.block.index,
+                patch=np.array(patch, dtype=np.uint8),
+                labels=np.array(labels, dtype=np.int32),
+                tracked=tracked,
+            )
+        )
 
 
 def mean_ci95(values: list[float]) -> tuple[float, float, float]:

@@ -9,7 +9,7 @@ into the physics.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -87,3 +87,37 @@ class LiveSink(Protocol):
 
     def run_ended(self, run_id: int, status: str) -> None:
         """The run closed (finished, failed, cancelled)."""
+
+
+@dataclass(frozen=True, eq=False)
+class CameraEvent:
+    """What a robot session's camera saw at one push sample of a run.
+
+    ``run_id``, ``push``, ``sample`` and ``global_sample`` as in :class:`SampleEvent`; ``patch``
+    (h, w, 3) uint8 RGB the crop of the camera image around the pushed block (pixels; 280x280);
+    ``labels`` (h, w) int32 the segmenter's instance labels of it (0 the background);
+    ``tracked`` (h, w) bool the pushed block's silhouette at the tracker's smoothed pose.
+    """
+
+    run_id: int
+    push: int
+    sample: int
+    global_sample: int
+    patch: np.ndarray
+    labels: np.ndarray
+    tracked: np.ndarray
+
+
+@runtime_checkable
+class CameraSink(Protocol):
+    """A live viewer that shows robot sessions' camera images (rerun does; viser does not)."""
+
+    def camera(self, event: CameraEvent) -> None:
+        """A camera image of a running run (return quickly; never raise)."""
+
+
+def camera_sinks(sink: object) -> list[CameraSink]:
+    """The camera sinks behind ``sink``: itself if it is one, else those of a fan-out's ``sinks``."""
+    if isinstance(sink, CameraSink):
+        return [sink]
+    return [s for s in getattr(sink, "sinks", ()) if isinstance(s, CameraSink)]

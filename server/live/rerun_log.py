@@ -14,7 +14,11 @@ run) and ``push`` (``SampleEvent.push``, the push's ordinal in the run):
 - ``tower/perturbation_mm``: the tower perturbation p, millimetres;
 - ``belief/<concept>``: the belief in each concept after the sample (a probability, 0..1);
 - ``belief/bars``: the belief vector as a bar chart, one bar per concept in the order of
-  ``SampleEvent.concepts`` (rerun's bar chart has no labels; the dashboard labels its own bars).
+  ``SampleEvent.concepts`` (rerun's bar chart has no labels; the dashboard labels its own bars);
+- ``camera/overlay`` (robot sessions' games only, every few samples: ``CameraEvent``): the rig
+  camera's 280x280 patch around the pushed block with the segmenter's instances blended over it
+  in colours and the tracked block's silhouette outlined in red (:func:`camera_overlay`), as a
+  JPEG; the run's blueprint gains a 2D view of it with the first image.
 
 Millimetres are for people reading the plots; everything handed in is SI (metres, newtons).
 
@@ -49,13 +53,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import urlencode
 
+import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from rerun.components import TensorDataBatch
 
-from server.live.events import BlockBox, SampleEvent, TowerFrame
+from server.live.events import BlockBox, CameraEvent, SampleEvent, TowerFrame
 
 log = logging.getLogger(__name__)
 
@@ -73,10 +78,14 @@ DISPLACEMENT = "block/displacement_mm"
 PERTURBATION = "tower/perturbation_mm"
 BELIEF = "belief"
 BELIEF_BARS = "belief/bars"
+CAMERA = "camera/overlay"
 
 MM_PER_M = 1000.0
 
 _MAX_BATCH = 4096
+_MAX_PENDING_IMAGES = 32
+"""Camera images queued for the writer beyond which new ones are dropped (counted)."""
+JPEG_QUALITY = 85
 
 
 class RerunLogError(RuntimeError):
@@ -118,20 +127,24 @@ def replay_url(viewer_base: str, rrd_http_url: str) -> str:
     return viewer_link(viewer_base, rrd_http_url)
 
 
-def run_blueprint() -> rrb.Blueprint:
-    """The layout of a run: force plot, displacement/perturbation plot, belief series and bars;
-    the time panel on the ``sample`` timeline, following the newest sample."""
-    return rrb.Blueprint(
-        rrb.Grid(
-            rrb.TimeSeriesView(name="Force (N)", origin="/force"),
-            rrb.TimeSeriesView(
-                name="Displacement, perturbation (mm)",
-                origin="/",
-                contents=[f"+ /{DISPLACEMENT}", f"+ /{PERTURBATION}"],
-            ),
-            rrb.TimeSeriesView(name="Belief", origin=f"/{BELIEF}", contents=["+ $origin/**", f"- /{BELIEF_BARS}"]),
-            rrb.BarChartView(name="Belief per concept (concept order)", origin=f"/{BELIEF_BARS}"),
+def run_blueprint(camera: bool = False) -> rrb.Blueprint:
+    """The layout of a run: force plot, displacement/perturbation plot, belief series and bars,
+    and with ``camera`` the robot camera's segmentation overlay; the time panel on the ``sample``
+    timeline, following the newest sample."""
+    views: list[rrb.View] = [
+        rrb.TimeSeriesView(name="Force (N)", origin="/force"),
+        rrb.TimeSeriesView(
+            name="Displacement, perturbation (mm)",
+            origin="/",
+            contents=[f"+ /{DISPLACEMENT}", f"+ /{PERTURBATION}"],
         ),
+        rrb.TimeSeriesView(name="Belief", origin=f"/{BELIEF}", contents=["+ $origin/**", f"- /{BELIEF_BARS}"]),
+        rrb.BarChartView(name="Belief per concept (concept order)", origin=f"/{BELIEF_BARS}"),
+    ]
+    if camera:
+        views.append(rrb.Spatial2DView(name="Camera: segmentation, tracked block (red)", origin=f"/{CAMERA}"))
+    return rrb.Blueprint(
+        rrb.Grid(*views),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline=SAMPLE_TIMELINE, state="collapsed", play_state="following"),
@@ -164,7 +177,7 @@ class _Stop:
     pass
 
 
-_Item = _Start | SampleEvent | _End | _Barrier | _Stop
+_Item = _Start | SampleEvent | CameraEvent | _End | _Barrier | _Stop
 
 
 @dataclass
@@ -172,6 +185,35 @@ class _Run:
     stream: rr.RecordingStream
     path: Path
     concepts: set[str] = field(default_factory=set)
+    camera: bool = False
+    """Whether the run's blueprint shows the camera yet."""
+
+
+def _label_colours(n: int) -> np.ndarray:
+    """(n + 1, 3) uint8 RGB: black for the background (0), then well-spread hues per instance."""
+    hues = (np.arange(n + 1) * 47) % 180
+    hsv = np.stack([hues, np.full(n + 1, 200), np.full(n + 1, 255)], axis=1).astype(np.uint8)[None]
+    rgb = np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB), dtype=np.uint8)[0]
+    rgb[0] = 0
+    return rgb
+
+
+def camera_overlay(patch: np.ndarray, labels: np.ndarray, tracked: np.ndarray, alpha: float = 0.45) -> np.ndarray:
+    """The camera patch (h, w, 3) uint8 RGB with the instance ``labels`` (h, w) int blended over it
+    (``alpha`` of a colour per instance, the background left as it is) and the outline of the
+    ``tracked`` silhouette (h, w) bool drawn in red, 2 pixels: (h, w, 3) uint8 RGB."""
+    image = np.asarray(patch, dtype=np.uint8)
+    lab = np.asarray(labels).astype(np.int64)
+    if image.ndim != 3 or image.shape[2] != 3 or lab.shape != image.shape[:2] or np.shape(tracked) != lab.shape:
+        raise ValueError(f"camera_overlay needs (h, w, 3), (h, w), (h, w); got {image.shape}, {lab.shape}")
+    colours = _label_colours(int(max(lab.max(initial=0), 0)))[np.clip(lab, 0, None)]
+    blended = image.astype(np.float32)
+    fg = lab > 0
+    blended[fg] = (1 - alpha) * blended[fg] + alpha * colours[fg]
+    out = np.ascontiguousarray(np.clip(blended, 0, 255).astype(np.uint8))
+    contours, _ = cv2.findContours(np.asarray(tracked, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(out, contours, -1, (255, 0, 0), 2)
+    return out
 
 
 def _bar_chart_rows(values: np.ndarray) -> pa.Array | None:
@@ -383,6 +425,8 @@ class RerunLog:
         self._lock = threading.Lock()
         self._pending = 0
         self._dropped = 0
+        self._pending_images = 0
+        self._dropped_images = 0
         self._closed = False
         self._runs: dict[int, _Run] = {}
         self._server: rr.RecordingStream | None = None
@@ -471,6 +515,11 @@ class RerunLog:
         """Samples dropped because the writer fell ``max_pending_samples`` behind."""
         return self._dropped
 
+    @property
+    def dropped_images(self) -> int:
+        """Camera images dropped because the writer had fallen behind."""
+        return self._dropped_images
+
     # --- LiveSink ---
 
     def session_opened(self, session_id: str, boxes: list[BlockBox], finger_radius: float) -> None:
@@ -495,6 +544,18 @@ class RerunLog:
                 self._dropped += 1
                 return
             self._pending += 1
+        self._queue.put(event)
+
+    def camera(self, event: CameraEvent) -> None:
+        """Log a robot session's camera image with its segmentation (``camera/overlay``); the
+        overlay is drawn and compressed on the writer thread."""
+        with self._lock:
+            if self._closed:
+                return
+            if self._pending_images >= _MAX_PENDING_IMAGES:
+                self._dropped_images += 1
+                return
+            self._pending_images += 1
         self._queue.put(event)
 
     def run_ended(self, run_id: int, status: str) -> None:
@@ -557,12 +618,16 @@ class RerunLog:
     def _write_items(self, items: list[_Item]) -> bool:
         """Write one drained batch in order; samples go in per-run batches. True on _Stop."""
         pending: dict[int, list[SampleEvent]] = {}
-        n_samples = 0
+        n_samples = n_images = 0
         stop = False
         for item in items:
             if isinstance(item, SampleEvent):
                 pending.setdefault(item.run_id, []).append(item)
                 n_samples += 1
+                continue
+            if isinstance(item, CameraEvent):
+                n_images += 1
+                self._guard(self._write_camera, item)
                 continue
             if isinstance(item, _Start):
                 self._guard(self._write_samples, item.run_id, pending.pop(item.run_id, []))
@@ -583,6 +648,7 @@ class RerunLog:
                 self._guard(self._close_run, run_id, "interrupted")
         with self._lock:
             self._pending -= n_samples
+            self._pending_images -= n_images
         return stop
 
     def _guard(self, fn: Callable[..., None], *args: object) -> None:
@@ -620,6 +686,25 @@ class RerunLog:
             run.stream.flush(timeout_sec=10.0)
         finally:
             run.stream.disconnect()  # closes the gRPC connection; the file gets its footer
+
+    def _write_camera(self, event: CameraEvent) -> None:
+        run = self._runs.get(event.run_id)
+        if run is None:  # an image of a run nobody opened (or one already closed): nothing to add it to
+            log.debug("rerun log: camera image of run %s, which is not open", event.run_id)
+            return
+        stream = run.stream
+        if not run.camera:
+            stream.send_blueprint(run_blueprint(camera=True))
+            run.camera = True
+        overlay = camera_overlay(event.patch, event.labels, event.tracked)
+        ok, jpeg = cv2.imencode(
+            ".jpg", cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+        )
+        if not ok:
+            raise ValueError("the camera overlay could not be encoded as JPEG")
+        stream.set_time(SAMPLE_TIMELINE, sequence=event.global_sample)
+        stream.set_time(PUSH_TIMELINE, sequence=event.push)
+        stream.log(CAMERA, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
 
     def _write_samples(self, run_id: int, events: list[SampleEvent]) -> None:
         if not events:

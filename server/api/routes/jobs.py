@@ -28,6 +28,7 @@ from server.schemas import (
     JobStatus,
     TrainingCreate,
 )
+from server.settings import Settings
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -63,25 +64,40 @@ def start_training(body: TrainingCreate, jobs: JobsDep, store: StoreDep, setting
     return job_out(jobs.start("training", body.model_dump(), training, training_summary))
 
 
+def _robot_view(settings: Settings) -> dict[str, Any]:
+    """How a robot session's games see (``PlayRequest`` fields): perception, segmented by the
+    learned network when its weights file is there (else the classical baseline), or, with
+    ``JENGA_ROBOT_OBSERVATION=noise``, the true states plus Gaussian noise."""
+    if settings.robot_observation == "noise":
+        return {"noise": True}
+    weights = settings.perception_weights
+    if weights.is_file():
+        return {"perception": True, "segmenter": "segnet", "segmenter_weights": weights}
+    return {"perception": True, "segmenter": "classical"}
+
+
 @router.post("/games", status_code=202, response_model=JobOut, responses=_ERRORS)
 def start_games(
     body: GamesCreate, sessions: SessionsDep, jobs: JobsDep, store: StoreDep, settings: SettingsDep
 ) -> JobOut:
     """Play ``towers`` games with a trained model (``shipped`` or a training run's id) on a
-    session; a robot session's controller sees states through the sensing noise model."""
+    session; a robot session's controller sees and feels (the rig camera segmented and tracked,
+    the filtered force), its camera images streamed to rerun; games are scored on the simulation."""
     session = sessions.get(body.session_id)
     folder, model_run = model_folder(store, body.model, settings.shipped_model)
+    robot = session.kind == "robot"
     request = PlayRequest(
         model_dir=folder,
         towers=body.towers,
         seed=body.seed,
         max_pushes=body.max_pushes,
-        noise=session.kind == "robot",
         inference=body.inference,
         expected_max=body.expected_max,
         model_run=model_run,
+        **(_robot_view(settings) if robot else {}),
     )
-    return job_out(jobs.start("games", body.model_dump(), Games(store, request), games_summary, session=session))
+    games = Games(store, request, camera=session.camera if robot else None, camera_every=settings.camera_every)
+    return job_out(jobs.start("games", body.model_dump(), games, games_summary, session=session))
 
 
 @router.post("/evaluations", status_code=202, response_model=JobOut, responses=_ERRORS)

@@ -1,0 +1,214 @@
+"""Robot sessions see and feel: a games job on a robot session plays from the perceived state (the
+rig camera segmented and tracked, the filtered force), is scored and stamped as a robot run with
+its perception named, streams what the robot saw, and hands camera images to the viewers that
+show them; a sim session's games see the truth. The rerun log draws and records those images."""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from rerun.chunk import RrdReader
+from sqlalchemy import func, select
+
+from jenga_core.experiments.play import PERCEIVED_OBSERVATION_STD, PERCEPTION_KEYS
+from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.store import schema as db
+from jenga_core.store.store import TrialStore
+from server.app import create_app
+from server.live.events import CameraEvent
+from server.live.rerun_log import CAMERA, RerunLog, camera_overlay
+from server.settings import Settings
+
+WAIT_S = 240.0
+_FX, _QX = STATE_FIELDS.index("f_x"), STATE_FIELDS.index("q_x")
+
+
+class CameraSpy:
+    """A live viewer that shows camera images: keeps each one it is handed."""
+
+    def __init__(self) -> None:
+        self.events: list[CameraEvent] = []
+        self._lock = threading.Lock()
+
+    def camera(self, event: CameraEvent) -> None:
+        with self._lock:
+            self.events.append(event)
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[TestClient, FastAPI, CameraSpy]]:
+    settings = Settings(data_dir=tmp_path_factory.mktemp("robot-lab"), viewers=False, camera_every=4)
+    app = create_app(settings)
+    spy = CameraSpy()
+    with TestClient(app) as client:
+        app.state.hub.sinks.append(spy)
+        yield client, app, spy
+
+
+def _play(client: TestClient, app: FastAPI, kind: str) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    r = client.post("/api/v1/sessions", json={"kind": kind, "seed": 1})
+    assert r.status_code == 201, r.text
+    sid = int(r.json()["id"])
+    app.state.sessions.get(sid).ready.result(timeout=WAIT_S)
+    body = {"session_id": sid, "model": "shipped", "towers": 1, "seed": 1000, "max_pushes": 2, "expected_max": False}
+    started = client.post("/api/v1/jobs/games", json=body)
+    assert started.status_code == 202, started.text
+    job = app.state.jobs.get(started.json()["id"])
+    assert job.ended.wait(WAIT_S), "the games job did not end"
+    done: dict[str, Any] = job.view()
+    assert done["status"] == "finished", done["error"]
+    samples = []
+    with client.stream("GET", f"/api/v1/jobs/{done['id']}/events") as stream:
+        kind_ = None
+        for line in stream.iter_lines():
+            if line.startswith("event:"):
+                kind_ = line.split(":", 1)[1].strip()
+            elif line.startswith("data:") and kind_ == "sample":
+                samples.append(json.loads(line.split(":", 1)[1]))
+    return done, samples
+
+
+def _seen_minus_truth(store: TrialStore, run_id: int, streamed: list[dict[str, Any]]) -> np.ndarray:
+    """(n, 2): what the stream showed minus the recorded true state (f_x N, q_x m), per sample."""
+    truth = store.run_samples(run_id)
+    blocks = store.push_blocks(np.unique(truth.push_id))
+    by_key = {(blocks[int(p)][:2], int(t)): s for p, t, s in zip(truth.push_id, truth.step, truth.state, strict=True)}
+    rows = []
+    for event in streamed:
+        state = by_key[((event["block"][0], event["block"][1]), event["step"])]
+        rows.append((event["force"][0] - state[_FX], event["displacement_mm"] / 1000 - state[_QX]))
+    return np.array(rows)
+
+
+@pytest.fixture(scope="module")
+def played(lab: tuple[TestClient, FastAPI, CameraSpy]) -> dict[str, Any]:
+    client, app, spy = lab
+    robot, robot_samples = _play(client, app, "robot")
+    robot_images = list(spy.events)
+    sim, sim_samples = _play(client, app, "sim")
+    return {
+        "robot": robot,
+        "robot_samples": robot_samples,
+        "robot_images": robot_images,
+        "sim": sim,
+        "sim_samples": sim_samples,
+        "sim_images": spy.events[len(robot_images) :],
+    }
+
+
+def test_a_robot_sessions_games_are_stamped_robot_with_their_perception(
+    lab: tuple[TestClient, FastAPI, CameraSpy], played: dict[str, Any]
+) -> None:
+    client, app, _ = lab
+    settings: Settings = app.state.settings
+    robot = client.get(f"/api/v1/runs/{played['robot']['run_id']}").json()
+    assert robot["kind"] == "game" and robot["session"] == "robot" and robot["status"] == "finished"
+    params = robot["params"]
+    assert params["perception"] is True and params["observation"] == "perception"
+    assert params["segmenter"] == ("segnet" if settings.perception_weights.is_file() else "classical")
+    assert params["observation_std"] == pytest.approx(list(PERCEIVED_OBSERVATION_STD))
+    sim = client.get(f"/api/v1/runs/{played['sim']['run_id']}").json()
+    assert sim["session"] == "sim" and sim["params"]["perception"] is False and sim["params"]["segmenter"] is None
+    assert len(played["robot"]["result"]["scores"]) == 1
+
+
+def test_a_robot_sessions_games_record_their_beliefs_and_perception_error(
+    lab: tuple[TestClient, FastAPI, CameraSpy], played: dict[str, Any]
+) -> None:
+    _, app, _ = lab
+    store: TrialStore = app.state.store
+    run_id = played["robot"]["run_id"]
+    n_samples = store.count_samples(run_id)
+    with store.engine.connect() as conn:
+        n_beliefs = conn.execute(
+            select(func.count()).select_from(db.Belief).where(db.Belief.run_id == run_id)
+        ).scalar_one()
+    assert n_samples > 0 and n_beliefs == n_samples
+    beliefs = [s["belief"] for s in played["robot_samples"] if s["belief"] is not None]
+    assert beliefs and all(abs(sum(b.values()) - 1) < 1e-6 for b in beliefs)
+    assert set(store.metric_keys(run_id)) >= set(PERCEPTION_KEYS)
+    pushes = len({(s["push"]) for s in played["robot_samples"]})
+    force_rms = store.metrics(run_id, "perceived_error_rms/f_x")
+    assert len(force_rms) == pushes and all(0 < v < 2.0 for _, v in force_rms)
+    assert not set(store.metric_keys(played["sim"]["run_id"])) & set(PERCEPTION_KEYS)
+
+
+def test_the_robot_controller_saw_the_perceived_state_and_the_sims_the_truth(
+    lab: tuple[TestClient, FastAPI, CameraSpy], played: dict[str, Any]
+) -> None:
+    _, app, _ = lab
+    store: TrialStore = app.state.store
+    robot = _seen_minus_truth(store, played["robot"]["run_id"], played["robot_samples"])
+    sim = _seen_minus_truth(store, played["sim"]["run_id"], played["sim_samples"])
+    assert len(robot) > 10 and len(sim) > 10
+    np.testing.assert_allclose(sim, 0.0, atol=1e-9)  # a sim session sees the truth
+    # the robot felt the force through sensor noise and its filter, and saw the block through the camera
+    force_rms, q_rms = np.sqrt(np.mean(robot**2, axis=0))
+    assert 0.02 < force_rms < 2.0
+    assert 1e-5 < q_rms < 0.03
+
+
+def test_a_robot_sessions_camera_images_reach_the_viewers_and_a_sims_do_not(played: dict[str, Any]) -> None:
+    images: list[CameraEvent] = played["robot_images"]
+    run_id = played["robot"]["run_id"]
+    assert images and all(e.run_id == run_id for e in images)
+    assert all(e.sample % 4 == 0 for e in images)  # camera_every
+    streamed = {(s["push"], s["step"]) for s in played["robot_samples"]}
+    assert {(e.push, e.sample) for e in images} <= streamed
+    for e in images:
+        assert e.patch.shape == (280, 280, 3) and e.patch.dtype == np.uint8
+        assert e.labels.shape == (280, 280) and e.labels.max() >= 1
+        assert e.tracked.shape == (280, 280) and e.tracked.any()
+    assert played["sim_images"] == []
+
+
+def test_the_camera_overlay_colours_instances_and_outlines_the_tracked_block() -> None:
+    patch = np.full((40, 40, 3), 100, np.uint8)
+    labels = np.zeros((40, 40), np.int32)
+    labels[5:15, 5:35] = 1
+    labels[20:30, 5:35] = 2
+    tracked = np.zeros((40, 40), bool)
+    tracked[20:30, 5:35] = True
+    out = camera_overlay(patch, labels, tracked)
+    assert out.shape == (40, 40, 3) and out.dtype == np.uint8
+    np.testing.assert_array_equal(out[35, 35], patch[35, 35])  # background untouched
+    assert not np.array_equal(out[10, 20], patch[10, 20])  # an instance is tinted
+    assert not np.array_equal(out[10, 20], out[25, 15])  # another instance, another colour
+    assert tuple(out[20, 20]) == (255, 0, 0)  # the tracked block's outline is red
+    with pytest.raises(ValueError, match="camera_overlay"):
+        camera_overlay(patch, labels[:10], tracked)
+
+
+def test_the_rerun_log_records_camera_images_on_the_sample_timeline(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    labels = np.zeros((280, 280), np.int32)
+    labels[100:140, 60:220] = 1
+    with RerunLog(tmp_path, serve=False, linger_s=0.01) as log:
+        log.run_started(3, "game", "1")
+        for k in range(3):
+            patch = rng.integers(0, 255, (280, 280, 3), dtype=np.uint8)
+            log.camera(CameraEvent(3, 0, 4 * k, 10 + 4 * k, patch, labels, labels > 0))
+        log.camera(CameraEvent(99, 0, 0, 0, patch, labels, labels > 0))  # a run nobody opened: dropped
+        log.run_ended(3, "finished")
+        assert log.flush(10.0)
+        assert log.dropped_images == 0
+    rows: dict[int, int] = {}
+    for chunk in RrdReader(log.rrd_path(3)).stream().to_chunks():
+        if chunk.entity_path != f"/{CAMERA}" or chunk.is_static:
+            continue
+        columns = chunk.to_record_batch().to_pydict()
+        blob = next(k for k in columns if k.startswith("EncodedImage:blob"))
+        for sample, push, data in zip(columns["sample"], columns["push"], columns[blob], strict=True):
+            assert push == 0
+            rows[int(sample)] = len(bytes(data[0]) if isinstance(data, list) else data)
+    assert sorted(rows) == [10, 14, 18]
+    assert all(1000 < n < 60_000 for n in rows.values())  # JPEG: far under the raw 235 kB
+    assert not (tmp_path / "run-99.rrd").exists()
