@@ -24,7 +24,7 @@ from jenga_core.models.hma import HMAModel
 from jenga_core.store.store import StoreError, StoreUnavailable, TrialStore, UnknownRunError
 from server.access import TokenGate
 from server.api.routes import jobs as jobs_routes
-from server.api.routes import lab, runs
+from server.api.routes import lab, models, runs
 from server.api.routes import sessions as sessions_routes
 from server.jobs import JobError, JobManager
 from server.live.events import LiveSink
@@ -83,7 +83,7 @@ def create_app(settings: Settings) -> FastAPI:
             yield
 
     app = FastAPI(title="Jenga Lab", version=VERSION, lifespan=lifespan)
-    for router in (runs.router, sessions_routes.router, jobs_routes.router, lab.router):
+    for router in (runs.router, sessions_routes.router, jobs_routes.router, models.router, lab.router):
         app.include_router(router, prefix=API_PREFIX)
 
     @app.exception_handler(StoreUnavailable)

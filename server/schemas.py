@@ -277,3 +277,13 @@ class LabOut(BaseModel):
     viser_url: str | None
     rerun_url: str | None
     database: str
+
+
+class ModelUploadOut(BaseModel):
+    """An uploaded HMA model, taken: the training run that now holds it (play it by this id)."""
+
+    run_id: int
+    sha256: str
+    """Of the zip as uploaded."""
+    concepts: list[str]
+    """The concepts its clusters name."""

@@ -7,13 +7,14 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
-from pydantic import Field
+from pydantic import BeforeValidator, Field
 
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
@@ -40,6 +41,15 @@ router = APIRouter(prefix="/runs", tags=["runs"])
 _NOT_FOUND: dict[int | str, dict[str, Any]] = {404: {"model": ErrorOut, "description": "no such run"}}
 
 
+def _not_a_number(value: object) -> object:
+    if isinstance(value, str) and re.fullmatch(r"\s*[+-]?[0-9.eE+-]+\s*", value):
+        raise ValueError("a date-time such as 2026-12-13T19:45:00Z, not a number")
+    return value
+
+
+Moment = Annotated[dt.datetime, BeforeValidator(_not_a_number)]
+"""A date-time in RFC 3339 (pydantic alone would also take a bare number as Unix time)."""
+
 ParamFilter = Annotated[str, Field(pattern=r"^[^=]+=", max_length=1000)]
 """``KEY=VALUE``: runs whose parameter KEY equals VALUE (read as JSON, else as a string)."""
 
@@ -61,8 +71,8 @@ def list_runs(
     param: Annotated[
         list[ParamFilter] | None, Query(description="KEY=VALUE (VALUE as JSON, else a string); repeatable")
     ] = None,
-    since: dt.datetime | None = None,
-    until: dt.datetime | None = None,
+    since: Moment | None = None,
+    until: Moment | None = None,
     order: Literal["newest", "oldest"] = "newest",
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: OffsetQuery = 0,
