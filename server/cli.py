@@ -340,9 +340,19 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
 
 def cmd_bench_perception(args: argparse.Namespace) -> int:
     _prepare_gl()
-    from jenga_core.bench.perception import bench_perception
+    import torch
 
-    result = bench_perception(args.seed, pushes=args.pushes, steps=args.steps)
+    from jenga_core.bench.perception import bench_perception
+    from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
+
+    torch.set_num_threads(1)  # one core, as the other figures
+    weights = get_settings().perception_weights
+    segmenters = {}
+    if weights.is_file():
+        segmenters["segnet"] = SegNetSegmenter(load_segnet(weights)[0])
+    else:
+        print(f"jenga bench perception: no learned segmenter at {weights} (JENGA_PERCEPTION_WEIGHTS)", file=sys.stderr)
+    result = bench_perception(args.seed, pushes=args.pushes, steps=args.steps, segmenters=segmenters)
     doc = asdict(result)
     if args.json:
         _emit_json(doc)
@@ -351,7 +361,8 @@ def cmd_bench_perception(args: argparse.Namespace) -> int:
         f"jenga bench perception: {result.pushes} pushes ({', '.join(result.blocks)}) of tower {result.seed},"
         f" {result.frames} frames from the rig camera"
     )
-    print("  pushed block's pose error, median along the push (start / middle / end / all); target < 2 mm, < 3 deg")
+    print("  pushed block's pose error, median along the push (start / middle / end / all); target < 2 mm, < 3 deg;")
+    print("  segmenters: MuJoCo's exact masks (the tracker alone), the OpenCV baseline, the learned net; one thread")
     for name, f in result.figures.items():
         print(
             f"  {name:14s} {f.start_mm:5.2f} / {f.middle_mm:5.2f} / {f.end_mm:5.2f} / {f.all_mm:5.2f} mm"

@@ -144,10 +144,11 @@ def test_bench_perception_prints_pose_errors_per_segmenter(tmp_path: Path) -> No
     doc = one_json_object(proc.stdout)
     assert doc["pushes"] == 1 and doc["frames"] == 8
     figures = doc["figures"]
-    assert isinstance(figures, dict) and {"ground truth", "classical"} <= set(figures)
+    assert isinstance(figures, dict) and set(figures) == {"ground truth", "classical", "segnet"}
     exact = figures["ground truth"]
     assert exact["push_iou"] == 1.0 and exact["all_mm"] < 2.0  # exact masks: the tracker alone
     assert 0.0 < figures["classical"]["push_iou"] < 1.0 and figures["classical"]["ms_per_frame"] > 0
+    assert figures["segnet"]["push_iou"] > figures["classical"]["push_iou"]  # the shipped weights earn their place
 
 
 def test_serve_binds_loopback_answers_and_refuses_a_taken_port(tmp_path: Path) -> None:
