@@ -93,6 +93,7 @@ class Job:
         self.end_seq: int | None = None
         """The ``end`` event's seq, once emitted."""
         self._lock = threading.Lock()
+        self._unsubscribed = threading.Condition(self._lock)
         self._subscribers: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue[dict[str, Any]]]] = []
 
     @property
@@ -149,6 +150,13 @@ class Job:
     def unsubscribe(self, q: asyncio.Queue[dict[str, Any]]) -> None:
         with self._lock:
             self._subscribers = [(lp, sq) for lp, sq in self._subscribers if sq is not q]
+            self._unsubscribed.notify_all()
+
+    def wait_unsubscribed(self, timeout: float) -> bool:
+        """Wait until no stream follows the job (each leaves once it has sent the end, or once
+        its client is gone); whether that happened within ``timeout`` seconds."""
+        with self._lock:
+            return self._unsubscribed.wait_for(lambda: not self._subscribers, timeout)
 
     def compact(self, keep_samples: int = 500) -> None:
         """Drop all but the last ``keep_samples`` sample events (a finished job's stream keeps

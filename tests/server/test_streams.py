@@ -53,5 +53,6 @@ def test_a_hundred_streams_and_their_drops_leave_the_job_whole(tmp_path: Path) -
         done = http.get(f"/jobs/{job['id']}").json()
         assert done["status"] == "finished", done["error"]
         assert all(ended[::4]), "every client that stayed saw the end"
-        assert app.state.jobs.get(job["id"]).subscribers == 0
+        # every stream leaves: those that stayed once they sent the end, the dropped ones once gone
+        assert app.state.jobs.get(job["id"]).wait_unsubscribed(60), app.state.jobs.get(job["id"]).subscribers
         assert app.state.store.count_samples(done["run_id"]) == app.state.jobs.get(job["id"]).samples > 0

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
@@ -146,39 +146,55 @@ def cancel_job(job_id: IdPath, jobs: JobsDep) -> JobOut:
     return job_out(jobs.cancel(job_id))
 
 
-@router.get("/{job_id}/events", response_class=EventSourceResponse, responses={404: _ERRORS[404]})
-async def job_events(
+@dataclass(frozen=True)
+class _Following:
+    job: Job
+    backlog: list[dict[str, Any]]
+    queue: asyncio.Queue[dict[str, Any]]
+    over: bool
+
+
+async def _following(
     job_id: IdPath,
-    request: Request,
     jobs: JobsDep,
     last_event_id: Annotated[int, Header(ge=-1, le=MAX_ROW_ID, description="resume after this seq")] = -1,
     after: Annotated[int, Query(ge=-1, le=MAX_ROW_ID, description="replay events after this seq")] = -1,
-) -> AsyncIterator[ServerSentEvent]:
-    """The job's events (see ``JobEvent``) as Server-Sent Events, from the kept backlog on;
-    the stream ends after the ``end`` event. ``Last-Event-ID`` (or ``after``) resumes."""
+) -> AsyncIterator[_Following]:
+    """The stream's subscription to the job, for as long as the request lasts: it ends when the
+    response does, client gone or not (an async generator cut off mid-``yield`` is never
+    finalised, so its own ``finally`` cannot be trusted to unsubscribe)."""
     job = jobs.get(job_id)
     start = last_event_id if last_event_id >= 0 else after
     backlog, q, over = job.subscribe(asyncio.get_running_loop(), start)
-    if over:
-        return
     try:
-        for event in backlog:
-            yield _sse(event)
-            if event["type"] == "end":
-                return
-        while True:
-            try:
-                event = await asyncio.wait_for(q.get(), KEEPALIVE_S)
-            except TimeoutError:
-                if await request.is_disconnected():
-                    return
-                yield ServerSentEvent(comment="keep-alive")
-                continue
-            yield _sse(event)
-            if event["type"] == "end":
-                return
+        yield _Following(job, backlog, q, over)
     finally:
         job.unsubscribe(q)
+
+
+@router.get("/{job_id}/events", response_class=EventSourceResponse, responses={404: _ERRORS[404]})
+async def job_events(
+    request: Request, following: Annotated[_Following, Depends(_following)]
+) -> AsyncIterator[ServerSentEvent]:
+    """The job's events (see ``JobEvent``) as Server-Sent Events, from the kept backlog on;
+    the stream ends after the ``end`` event. ``Last-Event-ID`` (or ``after``) resumes."""
+    if following.over:
+        return
+    for event in following.backlog:
+        yield _sse(event)
+        if event["type"] == "end":
+            return
+    while True:
+        try:
+            event = await asyncio.wait_for(following.queue.get(), KEEPALIVE_S)
+        except TimeoutError:
+            if await request.is_disconnected():
+                return
+            yield ServerSentEvent(comment="keep-alive")
+            continue
+        yield _sse(event)
+        if event["type"] == "end":
+            return
 
 
 def _sse(event: dict[str, Any]) -> ServerSentEvent:
