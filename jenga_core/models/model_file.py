@@ -1,7 +1,7 @@
 """One file per fitted model or policy: an ``.npz`` of arrays with a JSON ``metadata`` entry
 (format version, kind, the state and action field names, and what the model adds). Never
 pickled: files are read with ``allow_pickle=False``. Every model of the lab (the BNN, the
-baselines, the PPO policy) writes and reads through these two functions."""
+baselines, the PPO policy, the segmentation net) writes and reads through these two functions."""
 
 from __future__ import annotations
 
@@ -24,16 +24,14 @@ def write_model_file(
     arrays: Mapping[str, np.ndarray],
     *,
     kind_key: str = "model_kind",
+    fields: bool = True,
 ) -> None:
     """Write ``arrays`` and a metadata entry: ``meta`` with the format ``version``, the
-    ``kind`` (under ``kind_key``) and the state and action field names."""
-    header = {
-        "format_version": version,
-        kind_key: kind,
-        **meta,
-        "state_fields": list(STATE_FIELDS),
-        "action_fields": list(ACTION_FIELDS),
-    }
+    ``kind`` (under ``kind_key``) and, with ``fields``, the state and action field names (a
+    file that is not a dynamics model or policy, e.g. segmentation weights, leaves them out)."""
+    header = {"format_version": version, kind_key: kind, **meta}
+    if fields:
+        header |= {"state_fields": list(STATE_FIELDS), "action_fields": list(ACTION_FIELDS)}
     entries = {**arrays, "metadata": np.array(json.dumps(header))}
     savez: Callable[..., None] = np.savez
     with Path(path).open("wb") as fh:
@@ -41,11 +39,12 @@ def write_model_file(
 
 
 def read_model_file(
-    path: Path, kind: str, version: int, name: str, *, kind_key: str = "model_kind"
+    path: Path, kind: str, version: int, name: str, *, kind_key: str = "model_kind", fields: bool = True
 ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The metadata and arrays of a file written by :func:`write_model_file`. Raises
     ValueError, naming ``name`` (the reader, e.g. "BayesianNN"), on an unreadable file, no or
-    corrupt metadata, another kind, another format version or other state/action fields."""
+    corrupt metadata, another kind, another format version or (with ``fields``) other
+    state/action fields."""
     try:
         with np.load(Path(path), allow_pickle=False) as npz:
             arrays = {key: np.asarray(npz[key]) for key in npz.files}
@@ -64,6 +63,7 @@ def read_model_file(
         raise ValueError(
             f"{path}: {name} file format version {meta.get('format_version')!r}, this code reads version {version}"
         )
-    if tuple(meta.get("state_fields", ())) != STATE_FIELDS or tuple(meta.get("action_fields", ())) != ACTION_FIELDS:
+    written_for = (tuple(meta.get("state_fields", ())), tuple(meta.get("action_fields", ())))
+    if fields and written_for != (STATE_FIELDS, ACTION_FIELDS):
         raise ValueError(f"{path}: written for other state/action fields")
     return meta, arrays

@@ -16,8 +16,6 @@ Weights are stored as an ``.npz`` of the ``state_dict`` arrays with a JSON ``met
 
 from __future__ import annotations
 
-import json
-import zipfile
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,6 +25,8 @@ import cv2
 import numpy as np
 import torch
 from torch import nn
+
+from jenga_core.models.model_file import read_model_file, write_model_file
 
 BACKGROUND, INTERIOR, SEAM = 0, 1, 2
 N_CLASSES = 3
@@ -227,40 +227,17 @@ class SegNetSegmenter:
 def save_segnet(path: Path | str, net: SegNet, training: Mapping[str, Any] | None = None) -> None:
     """Write ``net``'s weights (every ``state_dict`` entry, float32/int64 arrays) and metadata
     (format version, kind, :class:`SegNetConfig`, and ``training``: JSON-able facts of how it
-    was made) to an ``.npz``. Nothing is pickled."""
+    was made) to an ``.npz`` (:func:`~jenga_core.models.model_file.write_model_file`). Nothing
+    is pickled."""
     arrays = {f"w:{k}": v.detach().cpu().numpy() for k, v in net.state_dict().items()}
-    meta = {
-        "format_version": SEGNET_FORMAT_VERSION,
-        "kind": SEGNET_KIND,
-        "config": asdict(net.config),
-        "training": dict(training or {}),
-    }
-    with Path(path).open("wb") as fh:
-        np.savez(fh, metadata=np.array(json.dumps(meta)), **arrays)
+    meta = {"config": asdict(net.config), "training": dict(training or {})}
+    write_model_file(Path(path), SEGNET_KIND, SEGNET_FORMAT_VERSION, meta, arrays, kind_key="kind", fields=False)
 
 
 def read_segnet_metadata(path: Path | str) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The metadata and weight arrays of a file written by :func:`save_segnet`. Raises ValueError
     on an unreadable file, missing or corrupt metadata, another kind or another format version."""
-    try:
-        with np.load(Path(path), allow_pickle=False) as npz:
-            arrays = {key: np.asarray(npz[key]) for key in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise ValueError(f"{path}: not a readable SegNet file ({exc})") from exc
-    if "metadata" not in arrays:
-        raise ValueError(f"{path}: no metadata entry, not a SegNet file")
-    try:
-        meta = json.loads(str(arrays.pop("metadata")))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: corrupt SegNet metadata ({exc})") from exc
-    if not isinstance(meta, dict) or meta.get("kind") != SEGNET_KIND:
-        found = meta.get("kind") if isinstance(meta, dict) else None
-        raise ValueError(f"{path}: a {found!r} file, not a {SEGNET_KIND!r} one")
-    if meta.get("format_version") != SEGNET_FORMAT_VERSION:
-        raise ValueError(
-            f"{path}: SegNet format version {meta.get('format_version')!r}, this code reads {SEGNET_FORMAT_VERSION}"
-        )
-    return meta, arrays
+    return read_model_file(Path(path), SEGNET_KIND, SEGNET_FORMAT_VERSION, "SegNet", kind_key="kind", fields=False)
 
 
 def load_segnet(path: Path | str) -> tuple[SegNet, dict[str, Any]]:
