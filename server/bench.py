@@ -1,8 +1,10 @@
 """``jenga bench server``: pose latency to a viser client, REST read latency over 10,000 runs,
-and how many sessions run side by side at full rate on this machine."""
+and how many sessions run side by side at full rate on this machine. ``jenga bench streams``: a
+session's rate while a hundred browsers follow its job's event stream."""
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import statistics
 import time
 from dataclasses import dataclass
@@ -14,6 +16,7 @@ import numpy as np
 from jenga_core.bench.store import fill_runs
 from jenga_core.store.store import TrialStore
 from server.app import create_app
+from server.crowd import crowd_process
 from server.live.viser_latency import measure_pose_latency
 from server.live.viser_view import ViserView
 from server.serving import serving
@@ -125,3 +128,79 @@ def bench_server(folder: Path, runs: int = 10_000, window_s: float = 20.0, fract
         full_rate_sessions=full,
         full_rate_fraction=fraction,
     )
+
+
+@dataclass(frozen=True)
+class StreamBench:
+    """One session exploring; its push samples a second alone (``before`` and ``after``) and while
+    ``clients`` streams follow its job's events from another process (``crowded``), each window
+    ``window_s`` long. ``streamed``: the sample events the job emitted in the crowded window;
+    ``received``: how many of those each client got (all of them, when nothing is lost)."""
+
+    clients: int
+    window_s: float
+    before: float
+    crowded: float
+    after: float
+    streamed: int
+    received: list[int]
+
+    @property
+    def kept_rate(self) -> float:
+        """The crowded rate as a fraction of the mean alone rate."""
+        return self.crowded / (0.5 * (self.before + self.after))
+
+    @property
+    def lossless(self) -> bool:
+        return min(self.received) == self.streamed
+
+
+def bench_streams(folder: Path, clients: int = 100, window_s: float = 20.0) -> StreamBench:
+    """A served lab (viewers on) with one session exploring: its rate over a window alone, over
+    one while ``clients`` streams follow its job (from a process of their own, as browsers are),
+    and over one after they left."""
+    settings = Settings(data_dir=folder, viser_port=0, rerun_web_port=0, rerun_grpc_port=0)
+    app = create_app(settings)
+    ctx = mp.get_context("spawn")
+    with serving(app) as url, httpx.Client(base_url=f"{url}/api/v1", timeout=60) as client:
+        sid = client.post("/sessions", json={"seed": 0}).json()["id"]
+        app.state.sessions.get(sid).ready.result(timeout=120)
+        body = {"session_id": sid, "towers": 20}
+        job = app.state.jobs.get(client.post("/jobs/explorations", json=body).json()["id"])
+        if not job.first_sample.wait(120):
+            raise RuntimeError(f"job {job.id} streamed no sample within 120 s: {job.error}")
+
+        def rate() -> float:
+            start, t0 = job.samples, time.perf_counter()
+            time.sleep(window_s)  # the measurement window
+            return (job.samples - start) / (time.perf_counter() - t0)
+
+        before = rate()
+        window, out = ctx.Array("q", [-1, -1]), ctx.Queue()
+        path = f"/api/v1/jobs/{job.id}/events?after={job.last_seq}"
+        crowd = ctx.Process(target=crowd_process, args=(url, path, clients, window, out), daemon=True)
+        crowd.start()
+        try:
+            if not job.wait_followed(clients, 120):
+                raise RuntimeError(f"only {job.subscribers} of {clients} streams connected within 120 s")
+            window[0] = job.last_seq
+            crowded = rate()
+            window[1] = job.last_seq
+            kept = job.kept_events(window[0], window[1])
+            if not kept or kept[0]["seq"] != window[0] + 1:
+                raise RuntimeError("the crowded window outlasted the events a job keeps: shorten --window")
+            streamed = sum(e["type"] == "sample" for e in kept)
+            counts = out.get(timeout=120)
+        finally:
+            crowd.join(60)
+            if crowd.is_alive():
+                crowd.kill()
+        if isinstance(counts, str):
+            raise RuntimeError(f"the clients failed: {counts}")
+        job.wait_unsubscribed(60)
+        after = rate()
+        if job.terminal:
+            raise RuntimeError(f"job {job.id} ended during the bench ({job.status}): the windows are too long")
+        client.post(f"/jobs/{job.id}/cancel")
+        job.ended.wait(60)
+    return StreamBench(clients, window_s, before, crowded, after, streamed, counts)

@@ -426,6 +426,30 @@ def cmd_bench_server(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_streams(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    import tempfile
+
+    from server.bench import bench_streams
+
+    with tempfile.TemporaryDirectory(prefix="jenga-bench-streams-", dir=get_settings().data_dir) as tmp:
+        result = bench_streams(Path(tmp), clients=args.clients, window_s=args.window)
+    if args.json:
+        _emit_json({**asdict(result), "kept_rate": result.kept_rate, "lossless": result.lossless})
+        return 0 if result.lossless else 1
+    print(f"jenga bench streams: one session exploring, {result.clients} clients (127.0.0.1, this machine)")
+    print(
+        f"  samples/s  alone {result.before:.1f}, with {result.clients} streams {result.crowded:.1f},"
+        f" alone again {result.after:.1f} over {result.window_s:.0f} s each"
+        f" ({100 * result.kept_rate:.0f}% of the rate kept)"
+    )
+    print(
+        f"  received   {min(result.received)} to {max(result.received)} of the {result.streamed} samples"
+        f" streamed while every client followed ({'none lost' if result.lossless else 'SOME LOST'})"
+    )
+    return 0 if result.lossless else 1
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     _prepare_gl()
     from server.access import is_loopback
@@ -570,7 +594,10 @@ def _add_sim_commands(sub: Any) -> None:
     )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_soak)
+    _add_bench_commands(sub)
 
+
+def _add_bench_commands(sub: Any) -> None:
     bench = sub.add_parser("bench", help="benchmarks").add_subparsers(dest="bench_command", required=True)
     p = bench.add_parser("sim", help="push samples per second of the exploration loop, one core")
     p.add_argument("--towers", type=_positive_int, default=2)
@@ -593,6 +620,11 @@ def _add_sim_commands(sub: Any) -> None:
     p.add_argument("--window", type=float, default=20.0, help="seconds each session count is measured")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_server)
+    p = bench.add_parser("streams", help="a session's rate while a hundred clients follow its event stream")
+    p.add_argument("--clients", type=_positive_int, default=100)
+    p.add_argument("--window", type=float, default=20.0, help="seconds of each measurement window")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_streams)
     from server.learning_cli import add_bench_commands
 
     add_bench_commands(bench)

@@ -93,7 +93,8 @@ class Job:
         self.end_seq: int | None = None
         """The ``end`` event's seq, once emitted."""
         self._lock = threading.Lock()
-        self._unsubscribed = threading.Condition(self._lock)
+        self._followers = threading.Condition(self._lock)
+        """Notified whenever a stream starts or stops following the job."""
         self._subscribers: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue[dict[str, Any]]]] = []
 
     @property
@@ -145,18 +146,36 @@ class Job:
             over = self.end_seq is not None and self.end_seq <= after
             if not over:
                 self._subscribers.append((loop, q))
+                self._followers.notify_all()
         return backlog, q, over
 
     def unsubscribe(self, q: asyncio.Queue[dict[str, Any]]) -> None:
         with self._lock:
             self._subscribers = [(lp, sq) for lp, sq in self._subscribers if sq is not q]
-            self._unsubscribed.notify_all()
+            self._followers.notify_all()
 
     def wait_unsubscribed(self, timeout: float) -> bool:
         """Wait until no stream follows the job (each leaves once it has sent the end, or once
         its client is gone); whether that happened within ``timeout`` seconds."""
         with self._lock:
-            return self._unsubscribed.wait_for(lambda: not self._subscribers, timeout)
+            return self._followers.wait_for(lambda: not self._subscribers, timeout)
+
+    def wait_followed(self, streams: int, timeout: float) -> bool:
+        """Wait until at least ``streams`` streams follow the job; whether they did within
+        ``timeout`` seconds."""
+        with self._lock:
+            return self._followers.wait_for(lambda: len(self._subscribers) >= streams, timeout)
+
+    def kept_events(self, after: int, upto: int) -> list[dict[str, Any]]:
+        """The kept events with ``after < seq <= upto``."""
+        with self._lock:
+            return [e for e in self._events if after < e["seq"] <= upto]
+
+    @property
+    def last_seq(self) -> int:
+        """The last event's seq (-1 before the first): ``after=last_seq`` follows from now on."""
+        with self._lock:
+            return self._seq - 1
 
     def compact(self, keep_samples: int = 500) -> None:
         """Drop all but the last ``keep_samples`` sample events (a finished job's stream keeps

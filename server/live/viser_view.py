@@ -14,8 +14,10 @@ offset by translating the session node.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -126,10 +128,14 @@ class ViserView:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8081, config: ViserViewConfig | None = None) -> None:
         self.config = config or ViserViewConfig()
-        self._server = viser.ViserServer(host=host, port=port, verbose=False)
+        # viser prints its address and "Server stopped" to stdout whatever ``verbose`` says; stdout
+        # belongs to the commands' --json object, so those lines go to stderr
+        with contextlib.redirect_stdout(sys.stderr):
+            self._server = viser.ViserServer(host=host, port=port, verbose=False)
         got = self._server.get_port()
         if port not in (0, got):
-            self._server.stop()
+            with contextlib.redirect_stdout(sys.stderr):
+                self._server.stop()
             raise ViewerPortError(host, port, got)
         # a collapsible panel, so that it never hides the tower in a small dashboard frame;
         # no share button (it would offer a public tunnel)
@@ -210,7 +216,8 @@ class ViserView:
             self._changed.notify_all()
             self._sent.notify_all()
         self._publisher.join(timeout=5.0)
-        self._server.stop()
+        with contextlib.redirect_stdout(sys.stderr):
+            self._server.stop()
 
     def __enter__(self) -> ViserView:
         return self
