@@ -31,6 +31,7 @@ from jenga_core.store import schema as db
 from jenga_core.store.schema import SessionKind
 from jenga_core.store.store import RunCancelled, TrialStore
 from server.live.events import LiveSink, SampleEvent
+from server.memory import release_freed_memory
 from server.sessions import Session
 
 log = logging.getLogger(__name__)
@@ -419,6 +420,7 @@ class JobManager:
         job.compact()
         job.ended.set()
         self._let_go()
+        release_freed_memory()  # what the job freed goes back to the system (server/memory.py)
 
     def cancel(self, job_id: int) -> Job:
         """Ask ``job_id`` to stop (a finished job is left as it is)."""
