@@ -173,8 +173,10 @@ def _report_games(run_id: int, folder: Path, seeds: list[int], results: list[Any
         return 0
     print(f"run {run_id}: {len(games)} game(s) with {folder}")
     for g, e in results:
-        print(f"  tower {g.tower_seed}: {g.score} consecutive extractions (max {e}), {g.termination.value}")
-    print(f"  mean {mean:.2f}, 95% interval [{lo:.2f}, {hi:.2f}]; expected maximum {exp_mean}")
+        ceiling = "unknown" if e is None else e
+        print(f"  tower {g.tower_seed}: {g.score} consecutive extractions (max {ceiling}), {g.termination.value}")
+    ceiling_mean = "unknown" if exp_mean is None else f"{exp_mean:.1f}"
+    print(f"  mean {mean:.2f}, 95% interval [{lo:.2f}, {hi:.2f}]; expected maximum {ceiling_mean}")
     print(_table1_text(table))
     return 0
 

@@ -469,13 +469,16 @@ class Games:
         controller = controller_for(
             model, tower_seed, False, req.controller, req.inference, inference=req.inference_config()
         )
-        expected = self._expected_max(tower_seed)
         recorder = _Recorder(self.store, run_id, tuple(c.label for c in Concept), mon, counter)
         robot = self._driver()
         robot.connect()
         try:
+            expected: int | None = None
             if robot.capabilities.resettable:
                 robot.reset(tower_seed)
+                # the tower is the emulator's, built from the seed: a simulated probe of the same
+                # seed knows its movable blocks; a real tower's ceiling is unknown (None)
+                expected = self._expected_max(tower_seed)
             sim = getattr(robot, "sim", None)  # an emulator's simulation, for the live 3D view
             if isinstance(sim, TowerSim):
                 mon.watch(sim)

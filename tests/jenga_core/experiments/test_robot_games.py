@@ -4,12 +4,14 @@ names its perception in the run, logs each push's perception error and hands out
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from jenga_core.experiments import play as play_module
 from jenga_core.experiments.play import (
     PERCEIVED_OBSERVATION_STD,
     PERCEPTION_KEYS,
@@ -21,6 +23,8 @@ from jenga_core.experiments.play import (
 )
 from jenga_core.game.play import consecutive_score
 from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.robot.emulated import EmulatedRig
+from jenga_core.robot.interface import Capabilities
 from jenga_core.robot.perceived import MeasuredInferenceConfig
 from jenga_core.store.schema import RunStatus, SessionKind
 from jenga_core.store.store import StoreError, TrialStore
@@ -121,3 +125,28 @@ def test_games_through_an_unknown_driver_are_refused_without_a_run(tmp_path: Pat
     request = PlayRequest(model_dir=MODEL, driver="emulated", segmenter="exact")
     assert request.observation == "driver" and request.params()["driver"] == "emulated"
     assert isinstance(request.inference_config(), MeasuredInferenceConfig)  # the measured noise, as perception
+
+
+class _FixedTowerRig(EmulatedRig):
+    """The emulated rig as a real rig is: it cannot be reset to a tower of a chosen seed."""
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return replace(super().capabilities, resettable=False)
+
+
+@pytest.mark.parametrize(("driver", "has_ceiling"), [(EmulatedRig, True), (_FixedTowerRig, False)])
+def test_only_a_tower_built_from_its_seed_has_an_expected_maximum(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, driver: type[EmulatedRig], has_ceiling: bool
+) -> None:
+    monkeypatch.setattr(play_module, "load_driver", lambda name: driver)
+    request = PlayRequest(model_dir=MODEL, towers=1, max_pushes=1, driver="emulated", segmenter="exact")
+    games = Games(_store(tmp_path), request)
+    games.open(session=SessionKind.ROBOT)
+    [(game, expected)] = games.run()
+    assert len(game.pushes) == 1
+    if has_ceiling:  # the emulator's tower of that seed: a simulated probe of the seed knows it
+        assert isinstance(expected, int) and expected > 0
+    else:  # a tower the lab did not build: its movable blocks are unknown, not guessed from a sim
+        assert expected is None
+        assert games_summary([(game, expected)])["expected_max_mean"] is None
