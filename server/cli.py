@@ -496,9 +496,18 @@ def cmd_soak(args: argparse.Namespace) -> int:
     )
     with tempfile.TemporaryDirectory(prefix="jenga-soak-", dir=get_settings().data_dir) as tmp:
         result = soak(
-            Path(tmp), sessions=args.sessions, clients=args.clients, seconds=60 * args.minutes, keep_jobs=args.keep_jobs
+            Path(tmp),
+            sessions=args.sessions,
+            clients=args.clients,
+            seconds=60 * args.minutes,
+            keep_jobs=args.keep_jobs,
+            max_pushes=args.max_pushes,
         )
-    doc = {**asdict(result), "memory_settled": result.memory_settled}
+    doc = {
+        **asdict(result),
+        "memory_settled": result.memory_settled,
+        "growth_mb_per_minute": result.growth_mb_per_minute,
+    }
     if args.json:
         _emit_json(doc)
         return 0 if result.errors == 0 and result.samples_lost == 0 else 1
@@ -510,9 +519,11 @@ def cmd_soak(args: argparse.Namespace) -> int:
     print(f"  samples lost   {result.samples_lost}")
     mem = result.rss_mb
     print(
-        f"  memory         {mem[0]:.0f} MB -> {mem[len(mem) * 2 // 3]:.0f} -> {mem[-1]:.0f} MB"
-        f" ({'settled' if result.memory_settled else 'still growing'})"
+        f"  memory         {mem[0]:.0f} MB -> {mem[(len(mem) - 1) * 2 // 3]:.0f} -> {mem[-2]:.0f} MB"
+        f" ({'settled' if result.memory_settled else 'still growing'}), {mem[-1]:.0f} MB once the jobs were cancelled"
     )
+    growth = ", ".join(f"{g:+.1f}" for g in result.growth_mb_per_minute)
+    print(f"  growth         {growth} MB a minute over each third")
     return 0 if result.errors == 0 and result.samples_lost == 0 else 1
 
 
@@ -592,6 +603,7 @@ def _add_sim_commands(sub: Any) -> None:
     p.add_argument(
         "--keep-jobs", type=_positive_int, default=10, help="ended jobs the lab holds (JENGA_KEEP_JOBS; default 10)"
     )
+    p.add_argument("--max-pushes", type=_positive_int, default=None, help="each exploration job stops after this many")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_soak)
     _add_bench_commands(sub)

@@ -6,11 +6,13 @@ live state, the job list and a job's event stream (read for a moment, then dropp
 as a browser tab closed). Printed: throughput (samples a second, all sessions and each), errors
 (5xx answers, failed requests, failed jobs), samples lost (samples a job streamed against
 samples its run holds, for every finished job: must be 0), and the server's memory over time
-(resident set size; "stops growing" when the last third grew under 5% of its start).
+(resident set size, sampled 30 times; "stops growing" when the last third grew under 1% of its
+size then; the growth of each third is printed in MB a minute).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import random
 import threading
@@ -44,15 +46,29 @@ class SoakResult:
     error_examples: list[str]
     samples_lost: int
     rss_mb: list[float] = field(default_factory=list)
-    """Resident memory of this process (server and clients), sampled evenly over the soak."""
+    """Resident memory of this process (server and clients), sampled evenly over the soak, and
+    once more after its jobs were cancelled."""
+    rss_seconds: list[float] = field(default_factory=list)
+    """When each of ``rss_mb`` was taken, seconds from the soak's start."""
 
     @property
     def memory_settled(self) -> bool:
-        """The last third of the soak grew the memory by under 5% of its size then."""
-        if len(self.rss_mb) < 3:
+        """The last third of the soak grew the memory by under 1% of its size then."""
+        mb = self.rss_mb[:-1]  # the last was taken after the jobs were cancelled
+        if len(mb) < 4:
             return False
-        third = self.rss_mb[len(self.rss_mb) * 2 // 3]
-        return self.rss_mb[-1] - third < 0.05 * third
+        third = mb[2 * (len(mb) - 1) // 3]
+        return mb[-1] - third < 0.01 * third
+
+    @property
+    def growth_mb_per_minute(self) -> list[float]:
+        """The memory's growth over each third of the soak, MB a minute (the samples are even in
+        time; the last, taken after the jobs were cancelled, is left out)."""
+        mb, t = self.rss_mb[:-1], self.rss_seconds[:-1]
+        if len(mb) < 4 or len(t) != len(mb):
+            return []
+        cuts = [0, (len(mb) - 1) // 3, 2 * (len(mb) - 1) // 3, len(mb) - 1]
+        return [60 * (mb[b] - mb[a]) / (t[b] - t[a]) for a, b in itertools.pairwise(cuts)]
 
 
 def _rss_mb() -> float:
@@ -131,16 +147,24 @@ def _account(
 
 
 def soak(
-    folder: Path, *, sessions: int = 4, clients: int = 20, seconds: float = 600.0, keep_jobs: int = 10
+    folder: Path,
+    *,
+    sessions: int = 4,
+    clients: int = 20,
+    seconds: float = 600.0,
+    keep_jobs: int = 10,
+    max_pushes: int | None = None,
 ) -> SoakResult:
     """Run the soak in ``folder`` (a fresh lab there); see the module. ``keep_jobs``: the ended
     jobs the lab holds (``JENGA_KEEP_JOBS``); a soak of minutes ends tens of jobs, so it holds few
-    to show that memory stops growing once they are let go, not only that it grows slowly."""
+    to show that memory stops growing once they are let go, not only that it grows slowly.
+    ``max_pushes``: each job's exploration stops after that many (None: its whole tower)."""
     settings = Settings(data_dir=folder, viewers=False, max_sessions=sessions, keep_jobs=keep_jobs)
     app = create_app(settings)
     tally = _Tally()
     stop = threading.Event()
     rss: list[float] = []
+    rss_t: list[float] = []
     with serving(app) as url, httpx.Client(base_url=f"{url}/api/v1", timeout=60) as http:
         ids = [http.post("/sessions", json={"kind": "sim", "seed": k}).json()["id"] for k in range(sessions)]
         for sid in ids:
@@ -162,10 +186,13 @@ def soak(
                     if last is not None:
                         ended.append(_ended(sid, last))  # seen at once: long before the lab lets it go
                     seed += 1
-                    body = {"session_id": sid, "towers": 1, "seed": seed}
+                    body: dict[str, object] = {"session_id": sid, "towers": 1, "seed": seed}
+                    if max_pushes is not None:
+                        body["max_pushes"] = max_pushes
                     current[sid] = app.state.jobs.get(http.post("/jobs/explorations", json=body).json()["id"])
             if not rss or now - t0 >= len(rss) * seconds / 30:
                 rss.append(_rss_mb())
+                rss_t.append(now - t0)
             current[ids[0]].ended.wait(0.5)
         wall = time.monotonic() - t0
         stop.set()
@@ -177,6 +204,7 @@ def soak(
             current[sid].ended.wait(120)
             ended.append(_ended(sid, current[sid]))
         rss.append(_rss_mb())
+        rss_t.append(time.monotonic() - t0)
         per_session, finished, failed, lost = _account(app, ended, ids, wall, tally)
     total = int(sum(per_session) * wall + 0.5)
     return SoakResult(
@@ -195,4 +223,5 @@ def soak(
         error_examples=tally.errors[:5],
         samples_lost=lost,
         rss_mb=rss,
+        rss_seconds=rss_t,
     )
