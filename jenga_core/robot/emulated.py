@@ -15,7 +15,8 @@ seeded generator), so the fingertip goes where the arm takes it, not where it wa
 reported fingertip position adds the sensor's own noise to where it really is. It also has a
 gripper (:meth:`EmulatedRig.extract_place`, the :class:`~jenga_core.robot.interface.Manipulator`
 protocol: the simulation's own extract/place primitive) and knows its set-up
-(:meth:`EmulatedRig.calibration`, :class:`~jenga_core.robot.interface.Calibrated`).
+(:meth:`EmulatedRig.calibration`, :class:`~jenga_core.robot.interface.Calibrated`) and names its
+force filter (:meth:`EmulatedRig.force_filter_cutoff`).
 
 :func:`render_rgb` and :func:`render_segmentation` are the renderer-level functions it uses,
 public for building perception training data from any camera pose.
@@ -337,6 +338,13 @@ class EmulatedRig:
             layout.occupied[slot] = block.index
         self._reading = self._noisy_sensors().read()
         return record
+
+    def force_filter_cutoff(self) -> float:
+        """The cut-off (Hz) of the first-order low-pass filter on ``observe()``'s force
+        (``config.noise.force_cutoff``; 0: unfiltered): the
+        :class:`~jenga_core.robot.interface.FilteredForceSensor` protocol, so the game's force limit can undo
+        the filter's lag. Needs no connection."""
+        return float(self.config.noise.force_cutoff)
 
     def calibration(self) -> RigCalibration:
         """The tower standing now (its spec), the camera of ``observe``'s images and the fingertip."""

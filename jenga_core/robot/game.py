@@ -24,9 +24,18 @@ recorder and Table 1 take them unchanged), but everything the game knows comes t
   frame. ``p`` (the tower's perturbation) is not estimated from images yet: with ground truth it
   is the true perturbation plus Gaussian noise (the sensing layer's model, as
   :class:`~jenga_core.robot.perceived.PerceivedState` has it), without, 0.
-- **Deciding on the estimates**: the force limit (in-plane filtered force above
-  ``PushConfig.force_limit``), the extraction trigger and the push's length (commanded travel) are
-  decided on the readings and estimates, as a real robot must. The trigger needs the estimated
+- **Deciding on the estimates**: the force limit, the extraction trigger and the push's length
+  (commanded travel) are decided on the readings and estimates, as a real robot must. The force
+  limit is a guarded move: after every motion of a sample the force is read (``observe(image=False)``)
+  and the sample stops at the first reading above ``PushConfig.force_limit`` (as the push primitive
+  checks every physics step), on the in-plane force with the sensor filter's lag undone
+  (:class:`LagCompensated`: the first-order filter's equation solved for its input, the filter's
+  cut-off from the driver, :class:`~jenga_core.robot.interface.FilteredForceSensor`, or
+  ``RobotGameConfig.force_filter_cutoff``). The
+  filtered reading itself lags a stuck block's climbing force by the filter's time constant (32 ms
+  at 5 Hz, two and a half 12.5 ms samples): tripped on it, the limit let the true force reach 2 to
+  3 N (the stuck blocks' break-free range) before the fingertip stopped. The state's ``f`` stays
+  the filtered reading (the paper's "low-pass filtered measurement"). The trigger needs the estimated
   ``q_x`` at it *and* the fingertip's commanded travel past the standoff at it too (a block is not
   out further than the fingertip pushed it): a camera estimate running a few millimetres ahead
   (the learned segmenter's, on a high block) no longer hands over to a gripper that cannot grasp.
@@ -95,6 +104,7 @@ from jenga_core.robot.estimator import BlockEstimator, half_turn
 from jenga_core.robot.interface import (
     Calibrated,
     EmergencyStop,
+    FilteredForceSensor,
     GroundTruth,
     GroundTruthSource,
     Manipulator,
@@ -126,6 +136,45 @@ _J = slice(7, 9)
 FrameHook = Callable[[RobotObservation, BlockEstimator], None]
 """Told every camera observation of a push and the estimator that has just seen it (a live
 viewer: the image, ``estimator.last_labels`` and ``estimator.tracker`` for the overlay)."""
+
+
+class LagCompensated:
+    """The force before a first-order low-pass filter, estimated from its filtered readings.
+
+    The filter obeys ``tau dy/dt + y = x`` (``tau = 1 / (2 pi cutoff)``: the reading ``y`` follows the
+    force ``x`` with a lag of ``tau`` while it climbs at a steady rate), so each reading ``y_k`` at
+    time ``t_k`` gives ``x_k = y_k + tau (y_k - y_{k-1}) / (t_k - t_{k-1})``. It undoes the lag and
+    amplifies the reading's own noise by about ``tau / (t_k - t_{k-1})`` times its step-to-step change
+    (measured on the emulated rig, 5 Hz, readings 2 ms apart: the sensor's white noise again, 0.05 N a
+    component). ``cutoff`` 0: no filter, the readings are the force. Forces (3,) newtons, any frame.
+    """
+
+    def __init__(self, cutoff: float) -> None:
+        if not (np.isfinite(cutoff) and cutoff >= 0):
+            raise ValueError(f"the force filter's cut-off must be >= 0 Hz, got {cutoff}")
+        self.tau = 0.0 if cutoff == 0 else 1.0 / (2.0 * np.pi * cutoff)
+        self._last: tuple[np.ndarray, float] | None = None
+        self._estimate = np.zeros(3)
+
+    def start(self, force: np.ndarray, t: float) -> np.ndarray:
+        """Begin from the reading ``force`` at ``t`` seconds (taken as steady: the estimate is the
+        reading); returns the estimate."""
+        self._last = (np.asarray(force, dtype=float).copy(), float(t))
+        self._estimate = self._last[0].copy()
+        return self._estimate.copy()
+
+    def update(self, force: np.ndarray, t: float) -> np.ndarray:
+        """The estimate (3,) after the reading ``force`` at ``t``; a reading no later than the last
+        (the same sample read again) leaves it as it was. Without :meth:`start`, this starts."""
+        y = np.asarray(force, dtype=float)
+        if self._last is None:
+            return self.start(y, t)
+        last, t_last = self._last
+        if t <= t_last:
+            return self._estimate.copy()
+        self._estimate = y + self.tau * (y - last) / (t - t_last)
+        self._last = (y.copy(), float(t))
+        return self._estimate.copy()
 
 
 class RobotGameEnd(enum.StrEnum):
@@ -170,11 +219,19 @@ class RobotGameConfig:
     """Motions a push sample is sent as: 1 sends the next 1 mm target at once, held for the
     sample's duration (the servo's own dynamics shape the move); more ramp the target linearly
     over that many motions of equal duration (as the sim session's push primitive ramps it every
-    physics step)."""
+    physics step). The force limit is checked after each (the guarded move)."""
+    force_filter_cutoff: float | None = None
+    """Cut-off (Hz) of the first-order low-pass filter on the driver's force readings, whose lag the
+    force limit undoes (:class:`LagCompensated`); None: the driver's own
+    (:class:`~jenga_core.robot.interface.FilteredForceSensor`), or 0 for a driver that does not say
+    (its readings taken as the force itself)."""
 
     def __post_init__(self) -> None:
         if self.motions_per_sample < 1:
             raise ValueError(f"RobotGameConfig.motions_per_sample must be >= 1, got {self.motions_per_sample}")
+        cutoff = self.force_filter_cutoff
+        if cutoff is not None and not (np.isfinite(cutoff) and cutoff >= 0):
+            raise ValueError(f"RobotGameConfig.force_filter_cutoff must be >= 0 Hz, got {cutoff}")
         if self.perturbation_sd is not None and not (np.isfinite(self.perturbation_sd) and self.perturbation_sd >= 0):
             raise ValueError(f"RobotGameConfig.perturbation_sd must be >= 0 m, got {self.perturbation_sd}")
 
@@ -349,11 +406,15 @@ class _PushRun:
         self.samples: list[Sample] = []
         self.sensed: list[_Sensed] = []
         self.peak = 0.0
+        """The push's peak in-plane force estimate, N (``PushRecord.max_force``)."""
+        self.force = LagCompensated(player.force_filter_cutoff)
 
     def drive(self, extract_displacement: float | None, goal_displacement: float | None) -> PushEnd:
         """Sense ``s_0``, then step until the push ends; returns how it ended."""
         cfg = self.config
-        state = self._sense().state
+        first = self._sense()
+        state = first.state
+        self.force.start(first.reading.force, first.reading.time)
         if self.max_steps <= 0:
             return PushEnd.MAX_DISTANCE
         while True:
@@ -380,22 +441,28 @@ class _PushRun:
                 return PushEnd.MAX_DISTANCE
 
     def _step(self, state: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, float]:
-        """One sample: the motion to the next target, the observation, the record. Returns the
-        estimated next state (9,) and the in-plane filtered force (N)."""
+        """One sample: the motions to the next target, each followed by a force reading (the sample
+        stops at the first estimate above the force limit), the observation, the record. Returns
+        the estimated next state (9,) and the sample's peak in-plane force estimate (N, the lag
+        undone: :class:`LagCompensated`)."""
         cfg, player = self.config, self.player
         new_target = _next_target(self.target, action, cfg)
         duration = float(np.linalg.norm(new_target - self.target)) / cfg.speed + cfg.settle_time
-        world = self.frame.to_world(new_target)
         n = player.options.motions_per_sample
+        reached, force = new_target, 0.0
         for k in range(1, n + 1):
-            player.robot.send(
-                Motion(self.frame.to_world(self.target + k / n * (new_target - self.target)), duration / n)
-            )
-        player.commanded(world, -self.frame.axis)
-        self.target = new_target
+            goal = self.target + k / n * (new_target - self.target)
+            player.robot.send(Motion(self.frame.to_world(goal), duration / n))
+            reading = player.robot.observe(image=False)
+            force = max(force, self._in_plane(reading))
+            if force > cfg.force_limit:
+                reached = goal
+                break
+        player.commanded(self.frame.to_world(reached), -self.frame.axis)
+        self.target = reached
         sensed = self._sense()
         reading = sensed.reading
-        force = float(np.hypot(reading.force[0], reading.force[1]))
+        force = max(force, self._in_plane(reading))
         self.peak = max(self.peak, force)
         self.samples.append(
             Sample(
@@ -410,6 +477,11 @@ class _PushRun:
             )
         )
         return sensed.state, force
+
+    def _in_plane(self, reading: RobotObservation) -> float:
+        """The in-plane force (N) of ``reading`` with the filter's lag undone."""
+        f = self.force.update(reading.force, reading.time)
+        return float(np.hypot(f[0], f[1]))
 
     def _sense(self) -> _Sensed:
         sensed = self.player.sense(self.block, self.frame, self.seen)
@@ -472,6 +544,11 @@ class RobotPlayer:
                 f"{type(robot).__name__} has no ground truth, so exact masks cannot stand in for a segmenter: give one"
             )
         self.segmenter = segmenter
+        cutoff = self.options.force_filter_cutoff
+        if cutoff is None:
+            cutoff = float(robot.force_filter_cutoff()) if isinstance(robot, FilteredForceSensor) else 0.0
+        self.force_filter_cutoff = cutoff
+        """Cut-off (Hz) of the force readings' low-pass filter, whose lag the force limit undoes."""
         self.estimator = BlockEstimator(self.calibration.camera, self.spec, segmenter, self.options.tracker)
         self.radius = keep_out_radius(
             self.spec, self.play.push, self.calibration.finger_radius, self.options.transfer.margin
@@ -563,8 +640,8 @@ class RobotPlayer:
         seen: FrameHook | None = None,
     ) -> RobotPush:
         """Push ``block`` with ``policy`` through the driver (see the module docstring): transfer to
-        the pre-contact pose, then one motion and one observation a sample until the policy
-        retracts, the filtered force passes the limit, the estimated ``q_x`` (and the fingertip's
+        the pre-contact pose, then one observation a sample until the policy retracts, the force
+        (the filter's lag undone, read after every motion) passes the limit, the estimated ``q_x`` (and the fingertip's
         travel past the standoff) reaches ``extract_displacement`` or ``goal_displacement``, or the
         push has run ``max_travel``; then
         back out. An :class:`EmergencyStop` propagates, the push so far kept in

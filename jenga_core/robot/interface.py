@@ -308,6 +308,16 @@ class Calibrated(Protocol):
 
 
 @runtime_checkable
+class FilteredForceSensor(Protocol):
+    """A driver that names the low-pass filter its force readings pass through."""
+
+    def force_filter_cutoff(self) -> float:
+        """The cut-off (Hz) of the first-order low-pass filter between the wrist sensor and the
+        ``force`` of ``observe()``; 0 when the readings are unfiltered."""
+        ...
+
+
+@runtime_checkable
 class Manipulator(Protocol):
     """A driver with a gripper: it extracts a pushed-out block and places it on top.
 

@@ -1,5 +1,6 @@
 """Games through a robot driver: the emulated rig found by name, playing from estimated state, its
-force limit, its motion noise, its emergency stop, and drivers that lack ground truth or a gripper."""
+force limit (the sensor filter's lag undone), its motion noise, its emergency stop, and drivers that
+lack ground truth or a gripper."""
 
 from __future__ import annotations
 
@@ -18,12 +19,21 @@ from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
 from jenga_core.primitives.push import ConstantPush, PushConfig, PushObservation
 from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, ExtractionEnd, ExtractionRecord, PushEnd, PushRecord
 from jenga_core.robot.emulated import EmulatedRig, EmulatedRigConfig
-from jenga_core.robot.game import RobotGameEnd, RobotGameRecord, RobotPlayer, play_robot_game, termination_for
+from jenga_core.robot.game import (
+    LagCompensated,
+    RobotGameConfig,
+    RobotGameEnd,
+    RobotGameRecord,
+    RobotPlayer,
+    play_robot_game,
+    termination_for,
+)
 from jenga_core.robot.interface import (
     Calibrated,
     Capabilities,
     EmergencyStop,
     Feature,
+    FilteredForceSensor,
     GroundTruthSource,
     Manipulator,
     Motion,
@@ -156,10 +166,72 @@ def test_the_force_limit_retracts_a_stuck_block(played: _Played, settled_tower: 
     assert BlockId(record.layer, Position(record.position)) in stuck
     assert 0 < len(record.samples) < 20
     last = record.samples[-1]
-    assert np.hypot(last.next_state[FX], last.next_state[FY]) > PushConfig().force_limit, "tripped on the reading"
-    assert record.max_force > PushConfig().force_limit
+    limit = PushConfig().force_limit
+    assert record.max_force > limit, "tripped on the force estimate"
+    assert np.hypot(last.next_state[FX], last.next_state[FY]) < limit, "which the filtered reading lags"
     assert truth is not None and truth.states[-1, QX] < 0.004, "the block hardly moved"
+    assert np.hypot(truth.forces[-1, 0], truth.forces[-1, 1]) < 1.6, "stopped near the limit, not at 2 to 3 N"
     assert played.perturbation < 5e-4, "the tower stands undisturbed"
+
+
+def _filtered(x: np.ndarray, t: np.ndarray, cutoff: float) -> np.ndarray:
+    """``x`` (n, 3) through the emulated sensor's first-order filter (NoisySensors' update)."""
+    tau = 1.0 / (2.0 * np.pi * cutoff)
+    y = np.empty_like(x)
+    y[0] = x[0]
+    for k in range(1, len(x)):
+        alpha = (t[k] - t[k - 1]) / (t[k] - t[k - 1] + tau)
+        y[k] = y[k - 1] + alpha * (x[k] - y[k - 1])
+    return y
+
+
+def test_lag_compensation_recovers_the_force_the_filter_lags() -> None:
+    t = np.arange(200) * 0.002
+    ramp = np.outer(np.clip(t - 0.1, 0.0, None) * 60.0, [1.0, -0.5, 0.0])  # a stuck block: 60 N/s from 0.1 s
+    ramp[150:] = ramp[149]  # then held
+    y = _filtered(ramp, t, 5.0)
+    comp = LagCompensated(5.0)
+    est = np.array([comp.start(y[0], t[0])] + [comp.update(y[k], t[k]) for k in range(1, len(t))])
+    np.testing.assert_allclose(est, ramp, atol=1e-9, err_msg="the filter's equation, solved for its input")
+    assert np.abs(y - ramp).max() > 1.0, "the reading itself lags the ramp by a newton and more"
+    rng = np.random.default_rng(0)
+    noisy = _filtered(ramp + rng.normal(0.0, 0.05, ramp.shape), t, 5.0)
+    comp = LagCompensated(5.0)
+    est = np.array([comp.start(noisy[0], t[0])] + [comp.update(noisy[k], t[k]) for k in range(1, len(t))])
+    assert 0.03 < np.std(est[1:] - ramp[1:]) < 0.07, "about the sensor's own white noise again"
+    again = comp.update(noisy[-1] + 5.0, t[-1])
+    np.testing.assert_array_equal(again, est[-1], err_msg="a reading no later than the last changes nothing")
+    plain = LagCompensated(0.0)
+    np.testing.assert_array_equal(plain.update(np.array([1.0, 2.0, 3.0]), 0.0), [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(plain.update(np.array([4.0, 5.0, 6.0]), 0.002), [4.0, 5.0, 6.0])
+    with pytest.raises(ValueError, match="cut-off"):
+        LagCompensated(-1.0)
+    with pytest.raises(ValueError, match="force_filter_cutoff"):
+        RobotGameConfig(force_filter_cutoff=float("nan"))
+
+
+def test_the_emulated_rig_names_its_force_filter() -> None:
+    rig = EmulatedRig(EmulatedRigConfig(noise=replace(EmulatedRigConfig().noise, force_cutoff=12.0)))
+    assert isinstance(rig, FilteredForceSensor) and rig.force_filter_cutoff() == 12.0
+    assert EmulatedRig().force_filter_cutoff() == EmulatedRigConfig().noise.force_cutoff > 0
+
+
+def test_the_force_limit_undoes_the_sensor_filters_lag(rig: EmulatedRig, settled_tower: SettledTower) -> None:
+    stuck = BlockId(0, Position.MIDDLE)  # the bottom middle block of the rig's tower (seed 0, the session tower)
+    assert stuck in settled_tower.stuck_blocks(range(1), min_load=1.0)
+    stopped_at = {}
+    for cutoff in (None, 0.0):  # the rig's own 5 Hz filter undone, or the filtered reading taken as it is
+        rig.reset()
+        options = RobotGameConfig(motions_per_sample=6, force_filter_cutoff=cutoff)
+        player = RobotPlayer(rig, PlayConfig(push=SHORT), options)
+        assert player.force_filter_cutoff == (rig.force_filter_cutoff() if cutoff is None else 0.0)
+        pushed = player.push(stuck, ConstantPush())
+        assert pushed.record.end == PushEnd.FORCE_LIMIT and pushed.truth is not None
+        assert pushed.record.max_force > PushConfig().force_limit
+        stopped_at[cutoff] = float(np.hypot(pushed.truth.forces[-1, 0], pushed.truth.forces[-1, 1]))
+    # measured: 1.3 N against 2.5 N (the stuck blocks break free at 2.4 to 3.9 N)
+    assert stopped_at[None] < 1.6
+    assert stopped_at[0.0] > 1.9
 
 
 def _path(rig: EmulatedRig, targets: np.ndarray) -> np.ndarray:
