@@ -21,9 +21,12 @@ recorder and Table 1 take them unchanged), but everything the game knows comes t
   sees is estimated from that observation alone: ``q`` from the camera image
   (:class:`~jenga_core.robot.estimator.BlockEstimator`: segment, template match, Viterbi), ``f``
   the robot's filtered force rotated into the push frame, ``J`` its reported fingertip in the push
-  frame. ``p`` (the tower's perturbation) is not estimated from images yet: with ground truth it
-  is the true perturbation plus Gaussian noise (the sensing layer's model, as
-  :class:`~jenga_core.robot.perceived.PerceivedState` has it), without, 0.
+  frame, ``p`` (the tower's perturbation) from the camera image too
+  (:class:`~jenga_core.perception.perturbation.PerturbationEstimator`: every other block aligned
+  against the game's first frame, the pushed block, the fingertip and the blocks moved, taken out or
+  laid on top accounted for). ``RobotGameConfig.perturbation_source = "truth"`` takes it from the
+  ground truth plus Gaussian noise instead (the sensing layer's model, as
+  :class:`~jenga_core.robot.perceived.PerceivedState` has it), for drivers with ground truth.
 - **Deciding on the estimates**: the force limit, the extraction trigger and the push's length
   (commanded travel) are decided on the readings and estimates, as a real robot must. The force
   limit is a guarded move: after every motion of a sample the force is read (``observe(image=False)``)
@@ -68,6 +71,7 @@ import enum
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
@@ -80,6 +84,7 @@ from jenga_core.game.play import (
     consecutive_score,
 )
 from jenga_core.game.termination import Termination
+from jenga_core.perception.perturbation import PerturbationConfig, PerturbationEstimator, top_slot_pose
 from jenga_core.perception.segment import Segmenter
 from jenga_core.perception.tracker import TrackerConfig
 from jenga_core.primitives.extract import TopLayout
@@ -206,6 +211,11 @@ class RobotGameConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     silhouette: SilhouetteConfig = field(default_factory=SilhouetteConfig)
     """The camera's toppled-tower check, for drivers without ground truth."""
+    perturbation_source: Literal["camera", "truth"] = "camera"
+    """Where the state's ``p`` comes from: the camera (:class:`PerturbationEstimator`, as a real
+    robot must) or the driver's ground truth plus noise (``perturbation_sd``)."""
+    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
+    """The camera's perturbation estimator."""
     perturbation_sd: float | None = None
     """Noise (metres) on the perturbation ``p`` taken from ground truth; None: the sensing layer's
     ``NoiseConfig.position_sd / sqrt(n_blocks - 1)``."""
@@ -232,6 +242,10 @@ class RobotGameConfig:
         cutoff = self.force_filter_cutoff
         if cutoff is not None and not (np.isfinite(cutoff) and cutoff >= 0):
             raise ValueError(f"RobotGameConfig.force_filter_cutoff must be >= 0 Hz, got {cutoff}")
+        if self.perturbation_source not in ("camera", "truth"):
+            raise ValueError(
+                f"RobotGameConfig.perturbation_source must be 'camera' or 'truth', got {self.perturbation_source!r}"
+            )
         if self.perturbation_sd is not None and not (np.isfinite(self.perturbation_sd) and self.perturbation_sd >= 0):
             raise ValueError(f"RobotGameConfig.perturbation_sd must be >= 0 m, got {self.perturbation_sd}")
 
@@ -557,7 +571,19 @@ class RobotPlayer:
         sd = self.options.perturbation_sd
         self._p_sd = NoiseConfig().position_sd / np.sqrt(max(n - 1, 1)) if sd is None else sd
         self._rng = np.random.default_rng(self.options.seed)
-        start = robot.observe(image=self.source is None)
+        camera_p = self.options.perturbation_source == "camera"
+        if not camera_p and self.source is None:
+            raise RobotError(
+                f"{type(robot).__name__} has no ground truth to take the perturbation from: use the camera"
+            )
+        start = robot.observe(image=self.source is None or camera_p)
+        self.perturbation: PerturbationEstimator | None = None
+        """The camera's estimate of ``p``, against this first frame (the tower as the game found it)."""
+        if camera_p:
+            assert start.image is not None
+            self.perturbation = PerturbationEstimator(
+                self.calibration.camera, self.spec, start.image, self.options.perturbation
+            )
         self.time0 = start.time
         self.time = start.time
         self.here = start.finger_position.copy()
@@ -667,15 +693,20 @@ class RobotPlayer:
             raise
         if end == PushEnd.EXTRACTABLE:
             self.estimator.gone(block)
+            if self.perturbation is not None:
+                self.perturbation.gone(block)
         else:
             self.estimator.moved(block, run.states()[-1][_Q])
+            if self.perturbation is not None and run.sensed:
+                pose = run.sensed[-1].pose
+                self.perturbation.moved(block, pose[:3], float(pose[3]))
         self.retreat()
         return RobotPush(run.record(end, wall0), run.states(), run.truth(), transfer)
 
     def sense(self, block: BlockId, frame: PushFrame, seen: FrameHook | None = None) -> _Sensed:
         """Observe the robot and estimate the state ``s_t`` (9,) of ``block`` in ``frame`` from the
         observation alone; the truth beside it where the driver has it (see the module docstring)."""
-        need_image = self.segmenter is not None or seen is not None
+        need_image = self.segmenter is not None or seen is not None or self.perturbation is not None
         reading = self.robot.observe(image=need_image)
         self.time = reading.time
         truth = self.source.truth(segmentation=self.segmenter is None) if self.source is not None else None
@@ -692,10 +723,15 @@ class RobotPlayer:
         s[_F] = frame.vec_to_frame(reading.force)[:2]
         s[_J] = frame.to_frame(reading.finger_position)[:2]
         s[_P] = 0.0
+        if self.perturbation is not None:
+            assert reading.image is not None
+            fingertip = (reading.finger_position, self.calibration.finger_radius)
+            s[_P] = self.perturbation.estimate(reading.image, exclude=block, fingertip=fingertip).p
         exact = None
         if truth is not None and self.watch is not None:
             p_true = self.watch.perturbation(truth, exclude=block)
-            s[_P] = p_true + self._rng.normal(0.0, self._p_sd) if self._p_sd > 0 else p_true
+            if self.perturbation is None:
+                s[_P] = p_true + self._rng.normal(0.0, self._p_sd) if self._p_sd > 0 else p_true
             exact = _true_state(block, frame, truth, p_true)
         world = frame.to_world(q[:3])
         pose = np.array([world[0], world[1], world[2], frame.yaw + q[3]])
@@ -717,6 +753,11 @@ class RobotPlayer:
         placed = record.end in (ExtractionEnd.PLACED, ExtractionEnd.TOWER_DISTURBED)
         if placed and self.watch is not None and self.source is not None:
             self.watch.placed(block, self.source.truth(segmentation=False))
+        if placed and self.perturbation is not None and record.slot is not None:
+            image = self.robot.observe(image=True).image
+            assert image is not None
+            position, yaw = top_slot_pose(self.spec, block, record.slot)
+            self.perturbation.placed(block, image, position, yaw)
 
 
 def play_robot_game(

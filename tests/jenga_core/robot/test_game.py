@@ -144,7 +144,7 @@ def test_the_estimates_differ_from_the_truth_by_millimetres(played: _Played) -> 
     assert np.percentile(planar, 90) < 3.5e-3
     assert planar.max() < 8e-3
     assert np.median(np.abs(errors[:, FX])) < 0.2  # newtons: the filtered force against the instantaneous
-    assert np.abs(errors[:, P]).max() < 1e-3
+    assert 0 < np.abs(errors[:, P]).max() < 1e-3, "p from the camera, within a millimetre of the truth"
 
 
 def test_the_truth_record_holds_the_true_poses_apart(played: _Played) -> None:
@@ -208,6 +208,8 @@ def test_lag_compensation_recovers_the_force_the_filter_lags() -> None:
         LagCompensated(-1.0)
     with pytest.raises(ValueError, match="force_filter_cutoff"):
         RobotGameConfig(force_filter_cutoff=float("nan"))
+    with pytest.raises(ValueError, match="perturbation_source"):
+        RobotGameConfig(perturbation_source="oracle")  # type: ignore[arg-type]  # the wrong value on purpose
 
 
 def test_the_emulated_rig_names_its_force_filter() -> None:
@@ -367,16 +369,20 @@ def test_a_driver_without_truth_or_gripper_plays_from_the_camera_and_stops_at_an
     rig: EmulatedRig,
 ) -> None:
     bare = _BareRig(rig)
+    net, _ = load_segnet(SEGNET)
     assert isinstance(bare, Robot) and not isinstance(bare, Manipulator) and not isinstance(bare, GroundTruthSource)
     with pytest.raises(RobotError, match="give one"):
         RobotPlayer(bare)
-    net, _ = load_segnet(SEGNET)
+    with pytest.raises(RobotError, match="no ground truth to take the perturbation from"):
+        RobotPlayer(bare, options=RobotGameConfig(perturbation_source="truth"), segmenter=SegNetSegmenter(net))
     play = PlayConfig(push=SHORT, max_pushes=4, extract=replace(PlayConfig().extract, trigger_displacement=0.006))
     game = play_robot_game(bare, PolicyController(ConstantPush()), play, tower_seed=0, segmenter=SegNetSegmenter(net))
     assert not game.ground_truth and all(t is None for t in game.truths)
     assert game.end == RobotGameEnd.NO_MANIPULATOR and "has no gripper" in game.reason
     assert game.pushes[-1].end == PushEnd.EXTRACTABLE and game.extractions == ()
-    assert all(np.all(e[:, P] == 0.0) for e in game.estimates), "no perturbation estimate without truth"
+    p = np.concatenate([e[:, P] for e in game.estimates])
+    assert np.all(np.isfinite(p)) and np.all(p >= 0) and np.any(p > 0), "p is estimated from the camera"
+    assert p.max() < 0.002, "a few short pushes hardly perturb the tower"
     assert game.errors().shape == (0, STATE_DIM)
     with pytest.raises(ValueError, match="no ground truth"):
         game.truth_record()
