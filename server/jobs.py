@@ -129,12 +129,17 @@ class Job:
             self._events.append(event)
             if type_ == "end":
                 self.end_seq = seq
-            subscribers = list(self._subscribers)
-        for loop, q in subscribers:
+            by_loop: dict[asyncio.AbstractEventLoop, list[asyncio.Queue[dict[str, Any]]]] = {}
+            for loop, q in self._subscribers:
+                by_loop.setdefault(loop, []).append(q)
+        # one wake-up of each loop per event, however many streams it serves (a hundred browsers
+        # on one job were a hundred thread-safe calls an event, each writing the loop's self-pipe)
+        for loop, queues in by_loop.items():
             try:
-                loop.call_soon_threadsafe(q.put_nowait, event)
-            except RuntimeError:  # that loop is closed: the client is gone
-                self.unsubscribe(q)
+                loop.call_soon_threadsafe(_deliver, queues, event)
+            except RuntimeError:  # that loop is closed: its clients are gone
+                for q in queues:
+                    self.unsubscribe(q)
 
     def subscribe(
         self, loop: asyncio.AbstractEventLoop, after: int = -1
@@ -193,6 +198,12 @@ class Job:
 
     def status_event(self, type_: str = "status") -> None:
         self.emit(type_, _jsonable(self.view()))
+
+
+def _deliver(queues: list[asyncio.Queue[dict[str, Any]]], event: dict[str, Any]) -> None:
+    """On the subscribers' loop: hand ``event`` to each of its streams."""
+    for q in queues:
+        q.put_nowait(event)
 
 
 def _jsonable(doc: dict[str, Any]) -> dict[str, Any]:

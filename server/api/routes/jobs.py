@@ -10,6 +10,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
+from pydantic_core import to_json
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
 from jenga_core.experiments.explore import Exploration, ExploreRequest
@@ -186,4 +187,11 @@ async def job_events(
 
 
 def _sse(event: dict[str, Any]) -> ServerSentEvent:
-    return ServerSentEvent(data=event["data"], event=event["type"], id=str(event["seq"]))
+    """The event on the wire, made once and shared by every stream that sends it (the same event
+    dict goes to each subscriber: a hundred browsers were a hundred encodings of it)."""
+    made = event.get("sse")
+    if made is None:
+        made = event["sse"] = ServerSentEvent(
+            raw_data=to_json(event["data"], inf_nan_mode="null").decode(), event=event["type"], id=str(event["seq"])
+        )
+    return made
