@@ -555,6 +555,9 @@ class PerturbationEstimator:
         """Per scale, the band-passed grey levels (n,) float32 of ``gray`` at ``pixels`` (n, 2) and
         their gradient magnitudes (n,) (grey levels per level pixel)."""
         values, gradients = {}, {}
+        if len(pixels) == 0:  # e.g. a block laid where the camera cannot see it
+            empty = np.zeros(0, dtype=np.float32)
+            return dict.fromkeys(self._scales, empty), dict.fromkeys(self._scales, empty)
         for scale in self._scales:
             img, gx, gy = self._level_images(gray, scale)
             mu, mv = self._maps(pixels[:, 0], pixels[:, 1], scale)

@@ -162,6 +162,18 @@ def test_a_block_laid_on_top_is_referenced_where_it_was_laid(rig: Rig, tower: Se
     assert np.nanmean(np.delete(est.displacement, block.index)) < 2.5e-4
 
 
+def test_a_block_laid_out_of_sight_is_not_estimated_and_breaks_nothing(rig: Rig, tower: SettledTower) -> None:
+    """A block laid where none of its pixels show (behind the others, or out of the frame) has no
+    template: it is left out of the estimate (a robot game once crashed on it)."""
+    block = tower.loose_block(max_layer=8)
+    estimator = rig.estimator()
+    estimator.gone(block)
+    estimator.placed(block, rig.frame(), np.array([0.6, 0.6, 0.05]), 0.0)  # far outside the tower's image
+    est = estimator.estimate(rig.frame())
+    assert np.isnan(est.displacement[block.index])
+    assert np.isfinite(est.p) and est.p < 2e-4
+
+
 def test_bad_input_is_refused(rig: Rig) -> None:
     estimator = rig.estimator()
     with pytest.raises(ValueError, match=r"\(480, 640, 3\) RGB"):
