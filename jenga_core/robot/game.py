@@ -51,7 +51,10 @@ recorder and Table 1 take them unchanged), but everything the game knows comes t
 - **Stopping**: an :class:`~jenga_core.robot.interface.EmergencyStop` (``robot.stop()`` from any
   thread) ends the game at the next motion or reading: the record holds the pushes and extractions
   completed before it (:attr:`RobotGameEnd.EMERGENCY_STOP`); the push it cut short is kept apart
-  (:attr:`RobotGameRecord.interrupted`), never in the pushes.
+  (:attr:`RobotGameRecord.interrupted`), never in the pushes. Any other exception (a cancel raised
+  by the caller's ``tap`` or listener, a failure of the code around the robot) first backs the
+  fingertip out of the tower from where the robot reports it and parks it, then goes on; an
+  emergency stop is the one exit that does not move the robot.
 
 Records carry what the robot knew: a :class:`~jenga_core.primitives.records.Sample`'s ``state`` and
 ``next_state`` are the estimates, its ``block_pose`` the perceived pose (world frame), its
@@ -830,11 +833,29 @@ class _RobotGame:
         except RobotError as err:
             self.end, self.reason = RobotGameEnd.ROBOT_ERROR, f"{type(err).__name__}: {err}"
             return
+        except BaseException as exc:
+            # not the robot's doing: a cancel raised by the caller's tap or listener, or a failure
+            # of the code around the robot, perhaps with the fingertip inside the tower
+            self._leave_safely(exc)
+            raise
         if self.player.options.park:
             try:
                 self.player.park()
             except RobotError as err:  # the game itself is over and recorded: say why it is not parked
                 self.reason = f"not parked: {type(err).__name__}: {err}"
+
+    def _leave_safely(self, exc: BaseException) -> None:
+        """Before ``exc`` goes on: back the fingertip out of the tower from where the robot says it
+        is, and park it (``options.park``); what stopped that is added to ``exc`` as a note."""
+        player = self.player
+        try:
+            player.here = np.asarray(player.robot.observe(image=False).finger_position, dtype=float).copy()
+            if player.options.park:
+                player.park()
+            else:
+                player.retreat()
+        except RobotError as err:
+            exc.add_note(f"the fingertip was not backed out of the tower: {type(err).__name__}: {err}")
 
     def _turn(self, tap: PushTap | None, seen: FrameHook | None) -> Termination | None:
         """Choose, push, check, extract and place, check: the termination that holds after it."""

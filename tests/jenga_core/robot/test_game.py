@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jenga_core.experiments.monitor import RunCancelled
 from jenga_core.game.play import GameRecord, NoGameListener, PlayConfig, PolicyController, table1_counts
 from jenga_core.game.termination import Termination, check
 from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
@@ -44,6 +45,7 @@ from jenga_core.robot.interface import (
 )
 from jenga_core.robot.registry import ENTRY_POINT_GROUP, available_drivers, load_driver
 from jenga_core.robot.tower_watch import TruthWatch
+from jenga_core.robot.transfer import outside
 from jenga_core.sim.blocks import BlockId, Position, TowerSpec
 from tests.conftest import SettledTower
 
@@ -318,6 +320,30 @@ def test_a_stop_between_pushes_leaves_no_interrupted_push(rig: EmulatedRig) -> N
     game = play_robot_game(rig, PolicyController(ConstantPush()), PlayConfig(push=SHORT), heard, tower_seed=0)
     assert game.end == RobotGameEnd.EMERGENCY_STOP and game.interrupted is None
     assert len(game.pushes) == 1 and heard.ended == [game]
+
+
+@pytest.mark.parametrize("park", [True, False])
+def test_a_cancel_in_the_middle_of_a_push_backs_the_fingertip_out_before_it_goes_on(
+    rig: EmulatedRig, park: bool
+) -> None:
+    inside: list[np.ndarray] = []
+
+    def tap(obs: PushObservation, action: np.ndarray) -> None:
+        if obs.step == 3:
+            inside.append(rig.observe(image=False).finger_position.copy())
+            raise RunCancelled("cancelled on request")
+
+    options = RobotGameConfig(park=park)
+    player = RobotPlayer(rig, PlayConfig(push=SHORT), options)  # only for the keep-out radius
+    with pytest.raises(RunCancelled):
+        play_robot_game(
+            rig, PolicyController(ConstantPush()), PlayConfig(push=SHORT), tower_seed=0, options=options, tap=tap
+        )
+    assert inside and not outside(inside[0], player.radius)  # the cancel came with the fingertip in the tower
+    here = rig.observe(image=False).finger_position
+    assert outside(here, player.radius - 2e-3)  # backed out of it (the rig's pose noise aside)
+    park_pose = rig.calibration().park
+    assert (float(np.linalg.norm(here - park_pose)) < 5e-3) == park
 
 
 class _BareRig:
