@@ -13,7 +13,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from server.cli import BarMonitor, _emit_json, _positive_int, _prepare_gl, open_store
+from server.cli import BarMonitor, _emit_json, _positive_int, _prepare_gl, _progress, open_store
 from server.settings import get_settings
 from server.version import code_version
 
@@ -157,6 +157,52 @@ def cmd_play(args: argparse.Namespace) -> int:
     finally:
         monitor.close()
     return _report_games(run_id, folder, request.params()["tower_seeds"], results, args.json)
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    _prepare_gl()
+    from jenga_core.experiments.play import segmenter_factory
+    from jenga_core.perception.calibration import CALIBRATION_TOWERS, CalibrationConfig
+    from jenga_core.robot.calibrate import measure_driver
+    from jenga_core.robot.interface import RobotError
+    from jenga_core.robot.registry import load_driver
+    from server.robot_play import calibration_file, robot_game_config, robot_play_fields
+
+    settings = get_settings()
+    towers = tuple(args.towers) if args.towers else CALIBRATION_TOWERS
+    how = robot_play_fields(settings, args.robot)
+    segmenter = segmenter_factory(how["segmenter"], how.get("segmenter_weights"))()
+    out = args.out or calibration_file(settings, args.robot)
+    per_tower = CalibrationConfig().movable + CalibrationConfig().stuck
+    bar = _progress(per_tower * len(towers), "calibrating", "push")
+    try:
+        robot = load_driver(args.robot)()
+        robot.connect()
+        try:
+            calibration = measure_driver(
+                robot,
+                segmenter,
+                towers=towers,
+                steps=args.steps,
+                options=robot_game_config(),
+                driver=args.robot,
+                segmenter_name=how["segmenter"],
+                progress=lambda _block: bar.update(1),
+            )
+        finally:
+            robot.disconnect()
+    except (RobotError, ValueError) as exc:
+        raise SystemExit(f"jenga: {exc}") from exc
+    finally:
+        bar.close()
+    calibration.save(out)
+    if args.json:
+        _emit_json({**calibration.to_json(), "file": str(out)})
+        return 0
+    print(f"driver {args.robot}, segmenter {how['segmenter']}: estimate - truth")
+    print(calibration.table())
+    print(f"written to {out}; robot sessions through {args.robot} now assume this observation noise")
+    return 0
 
 
 def _report_games(run_id: int, folder: Path, seeds: list[int], results: list[Any], as_json: bool) -> int:
@@ -516,6 +562,16 @@ def add_commands(sub: Any) -> None:
     p.set_defaults(func=cmd_train)
 
     _add_play(sub)
+
+    p = sub.add_parser(
+        "calibrate", help="measure a robot driver's estimate errors on calibration towers: its games' observation noise"
+    )
+    p.add_argument("--robot", default="emulated", metavar="DRIVER", help="the driver (default emulated)")
+    p.add_argument("--towers", type=int, nargs="*", default=None, help="calibration tower seeds (default 999 998 997)")
+    p.add_argument("--steps", type=_positive_int, default=30, help="samples a push at most")
+    p.add_argument("--out", type=Path, default=None, help="file (default JENGA_ROBOT_CALIBRATION_DIR/<driver>.json)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
 
 
 def _add_play(sub: Any) -> None:

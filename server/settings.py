@@ -74,6 +74,10 @@ class Settings(BaseSettings):
     robot_driver: str = "emulated"
     """``JENGA_ROBOT_DRIVER``: the robot driver robot sessions play through, by its ``jenga.robots``
     entry-point name (``emulated``: the lab's MuJoCo rig; a lab's own hardware registers its own)."""
+    robot_calibration_dir: Path = Field(default=Path(__file__).resolve().parent.parent / "data" / "calibration")
+    """``JENGA_ROBOT_CALIBRATION_DIR``: where ``jenga calibrate`` writes each driver's measured
+    observation noise (``<driver>.json``) and robot sessions' games read it from; a driver without
+    a file there plays with the perception path's measured noise."""
     camera_every: int = Field(default=5, ge=1, le=1000)
     """``JENGA_CAMERA_EVERY``: a robot session's camera image (with its segmentation) goes to the
     run's rerun recording every this many samples of a push."""

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from jenga_core.robot.calibrate import DriverCalibration
 from tests.server.test_cli import one_json_object, run_jenga
 
 
@@ -91,3 +92,17 @@ def test_play_through_the_robot_driver_records_a_robot_run(lab: Path) -> None:
     assert isinstance(table, dict) and table["all"]["push_tries"] == 2
     unknown = run_jenga([*args, "--robot", "no-such-rig"], lab)
     assert unknown.returncode != 0 and "no-such-rig" in unknown.stderr
+
+
+def test_calibrate_measures_a_driver_and_writes_the_file_its_games_read(lab: Path) -> None:
+    out = lab / "calibration" / "emulated.json"
+    args = ["calibrate", "--robot", "emulated", "--towers", "999", "--steps", "2", "--out", str(out), "--json"]
+    done = run_jenga(args, lab)
+    assert done.returncode == 0, done.stderr
+    doc = one_json_object(done.stdout)
+    assert doc["file"] == str(out) and doc["towers"] == [999] and doc["driver"] == "emulated"
+    samples, pushes = doc["samples"], doc["pushes"]
+    assert isinstance(samples, int) and isinstance(pushes, int)
+    assert DriverCalibration.load(out).samples == samples >= 2 * pushes > 0
+    unknown = run_jenga(["calibrate", "--robot", "no-such-rig", "--json"], lab)
+    assert unknown.returncode != 0 and "no-such-rig" in unknown.stderr and not unknown.stdout

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import threading
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -20,14 +21,15 @@ from fastapi.testclient import TestClient
 from rerun.chunk import RrdReader
 from sqlalchemy import func, select
 
-from jenga_core.experiments.play import PERCEIVED_OBSERVATION_STD, PERCEPTION_KEYS
+from jenga_core.experiments.play import PERCEPTION_KEYS
 from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.robot.calibrate import DriverCalibration
 from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.live.events import BlockBox, CameraEvent, SampleEvent, TowerFrame
 from server.live.rerun_log import CAMERA, RerunLog, camera_overlay
-from server.robot_play import ROBOT_MOTIONS_PER_SAMPLE
+from server.robot_play import ROBOT_MOTIONS_PER_SAMPLE, calibration_file, robot_play_fields
 from server.settings import Settings
 
 WAIT_S = 240.0
@@ -137,7 +139,9 @@ def test_a_robot_sessions_games_are_stamped_robot_with_their_perception(
     assert params["driver"] == settings.robot_driver == "emulated" and params["observation"] == "driver"
     assert params["robot_game"]["motions_per_sample"] == ROBOT_MOTIONS_PER_SAMPLE
     assert params["segmenter"] == ("segnet" if settings.perception_weights.is_file() else "classical")
-    assert params["observation_std"] == pytest.approx(list(PERCEIVED_OBSERVATION_STD))
+    # the driver's own measured noise (``jenga calibrate``'s file, shipped for the emulated rig)
+    calibrated = DriverCalibration.load(calibration_file(settings, "emulated")).observation_std
+    assert params["observation_std"] == pytest.approx(list(calibrated))
     sim = client.get(f"/api/v1/runs/{played['sim']['run_id']}").json()
     assert sim["session"] == "sim" and sim["params"]["driver"] is None and sim["params"]["segmenter"] is None
     assert len(played["robot"]["result"]["scores"]) == 1
@@ -195,6 +199,24 @@ def test_a_robot_sessions_camera_images_reach_the_viewers_and_a_sims_do_not(play
         assert e.labels.shape == (280, 280) and e.labels.max() >= 1
         assert e.tracked.shape == (280, 280) and e.tracked.any()
     assert played["sim_images"] == []
+
+
+def test_driver_games_take_the_drivers_calibrated_noise_where_it_was_measured(tmp_path: Path) -> None:
+    settings = Settings(data_dir=tmp_path, viewers=False, robot_calibration_dir=tmp_path / "calibration")
+    assert "observation_std" not in robot_play_fields(settings, "emulated")  # none measured: the default
+    shipped = DriverCalibration.load(calibration_file(Settings(), "emulated"))
+    measured = replace(shipped, observation_std=tuple(2.0 * s for s in shipped.observation_std))
+    measured.save(calibration_file(settings, "emulated"))
+    assert robot_play_fields(settings, "emulated")["observation_std"] == measured.observation_std
+    assert "observation_std" not in robot_play_fields(settings, "another-rig")  # per driver
+    assert "observation_std" not in robot_play_fields(_with_observation(settings, "perception"))
+    calibration_file(settings, "emulated").write_text("{}")
+    with pytest.raises(ValueError, match="not a driver calibration file"):
+        robot_play_fields(settings, "emulated")
+
+
+def _with_observation(settings: Settings, observation: str) -> Settings:
+    return settings.model_copy(update={"robot_observation": observation})
 
 
 def test_the_camera_overlay_colours_instances_and_outlines_the_tracked_block() -> None:
