@@ -96,7 +96,9 @@ class Job:
         self._lock = threading.Lock()
         self._followers = threading.Condition(self._lock)
         """Notified whenever a stream starts or stops following the job."""
-        self._subscribers: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue[dict[str, Any]]]] = []
+        self._subscribers: list[tuple[asyncio.AbstractEventLoop, asyncio.Queue[list[dict[str, Any]]]]] = []
+        self._pending: dict[asyncio.AbstractEventLoop, list[dict[str, Any]]] = {}
+        """Events emitted but not yet handed to each loop's streams (a flush is scheduled)."""
 
     @property
     def terminal(self) -> bool:
@@ -121,7 +123,13 @@ class Job:
 
     # -- the event stream -------------------------------------------------------------
     def emit(self, type_: str, data: dict[str, Any]) -> None:
-        """Append an event and hand it to every subscriber's loop (thread-safe)."""
+        """Append an event and hand it to every subscriber's loop (thread-safe).
+
+        Events reach a loop in batches: the first event after a flush schedules one (one wake-up
+        of that loop), and the events emitted before it runs join the same batch. So a loop kept
+        busy by many streams wakes less often, not once an event per stream, and a stream sends
+        a batch as one write. A stream may see an event both in its backlog and in a batch (it
+        subscribed in between): streams skip what they have sent (by ``seq``)."""
         with self._lock:
             seq = self._seq
             event = {"seq": seq, "type": type_, "data": data}
@@ -129,24 +137,37 @@ class Job:
             self._events.append(event)
             if type_ == "end":
                 self.end_seq = seq
-            by_loop: dict[asyncio.AbstractEventLoop, list[asyncio.Queue[dict[str, Any]]]] = {}
-            for loop, q in self._subscribers:
-                by_loop.setdefault(loop, []).append(q)
-        # one wake-up of each loop per event, however many streams it serves (a hundred browsers
-        # on one job were a hundred thread-safe calls an event, each writing the loop's self-pipe)
-        for loop, queues in by_loop.items():
+            wake = []
+            for loop in {loop for loop, _ in self._subscribers}:
+                pending = self._pending.setdefault(loop, [])
+                if not pending:
+                    wake.append(loop)
+                pending.append(event)
+        for loop in wake:
             try:
-                loop.call_soon_threadsafe(_deliver, queues, event)
+                loop.call_soon_threadsafe(self._flush, loop)
             except RuntimeError:  # that loop is closed: its clients are gone
-                for q in queues:
-                    self.unsubscribe(q)
+                with self._lock:
+                    self._pending.pop(loop, None)
+                    self._subscribers = [(lp, q) for lp, q in self._subscribers if lp is not loop]
+                    self._followers.notify_all()
+
+    def _flush(self, loop: asyncio.AbstractEventLoop) -> None:
+        """On ``loop``: hand the events pending for it to each of its streams, as one batch."""
+        with self._lock:
+            batch = self._pending.pop(loop, [])
+            queues = [q for lp, q in self._subscribers if lp is loop]
+        if batch:
+            for q in queues:
+                q.put_nowait(batch)
 
     def subscribe(
         self, loop: asyncio.AbstractEventLoop, after: int = -1
-    ) -> tuple[list[dict[str, Any]], asyncio.Queue[dict[str, Any]], bool]:
-        """The kept events with ``seq > after``, a queue that gets every later one, and
-        whether the stream had already ended at or before ``after`` (nothing more will come)."""
-        q: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+    ) -> tuple[list[dict[str, Any]], asyncio.Queue[list[dict[str, Any]]], bool]:
+        """The kept events with ``seq > after``, a queue that gets every later one in batches
+        (lists in ``seq`` order, perhaps repeating some of the backlog), and whether the stream had
+        already ended at or before ``after`` (nothing more will come)."""
+        q: asyncio.Queue[list[dict[str, Any]]] = asyncio.Queue()
         with self._lock:
             backlog = [e for e in self._events if e["seq"] > after]
             over = self.end_seq is not None and self.end_seq <= after
@@ -155,7 +176,7 @@ class Job:
                 self._followers.notify_all()
         return backlog, q, over
 
-    def unsubscribe(self, q: asyncio.Queue[dict[str, Any]]) -> None:
+    def unsubscribe(self, q: asyncio.Queue[list[dict[str, Any]]]) -> None:
         with self._lock:
             self._subscribers = [(lp, sq) for lp, sq in self._subscribers if sq is not q]
             self._followers.notify_all()
@@ -198,12 +219,6 @@ class Job:
 
     def status_event(self, type_: str = "status") -> None:
         self.emit(type_, _jsonable(self.view()))
-
-
-def _deliver(queues: list[asyncio.Queue[dict[str, Any]]], event: dict[str, Any]) -> None:
-    """On the subscribers' loop: hand ``event`` to each of its streams."""
-    for q in queues:
-        q.put_nowait(event)
 
 
 def _jsonable(doc: dict[str, Any]) -> dict[str, Any]:

@@ -9,7 +9,8 @@ from dataclasses import dataclass, replace
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
-from fastapi.sse import EventSourceResponse, ServerSentEvent
+from fastapi.responses import StreamingResponse
+from fastapi.sse import format_sse_event
 from pydantic_core import to_json
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
@@ -139,8 +140,10 @@ def cancel_job(job_id: IdPath, jobs: JobsDep) -> JobOut:
 class _Following:
     job: Job
     backlog: list[dict[str, Any]]
-    queue: asyncio.Queue[dict[str, Any]]
+    queue: asyncio.Queue[list[dict[str, Any]]]
     over: bool
+    after: int
+    """The seq the stream follows from (it sends only later ones)."""
 
 
 async def _following(
@@ -156,42 +159,82 @@ async def _following(
     start = last_event_id if last_event_id >= 0 else after
     backlog, q, over = job.subscribe(asyncio.get_running_loop(), start)
     try:
-        yield _Following(job, backlog, q, over)
+        yield _Following(job, backlog, q, over, start)
     finally:
         job.unsubscribe(q)
 
 
-@router.get("/{job_id}/events", response_class=EventSourceResponse, responses={404: _ERRORS[404]})
-async def job_events(
-    request: Request, following: Annotated[_Following, Depends(_following)]
-) -> AsyncIterator[ServerSentEvent]:
+_EVENT_STREAM = {
+    "description": "the job's events as Server-Sent Events (``event:`` its type, ``id:`` its seq, ``data:`` JSON)",
+    "content": {"text/event-stream": {"schema": {"type": "string"}}},
+}
+
+
+@router.get(
+    "/{job_id}/events",
+    response_class=StreamingResponse,
+    responses={200: _EVENT_STREAM, 404: _ERRORS[404]},
+)
+async def job_events(request: Request, following: Annotated[_Following, Depends(_following)]) -> StreamingResponse:
     """The job's events (see ``JobEvent``) as Server-Sent Events, from the kept backlog on;
     the stream ends after the ``end`` event. ``Last-Event-ID`` (or ``after``) resumes."""
+    return StreamingResponse(
+        _event_stream(request, following),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )
+
+
+async def _event_stream(request: Request, following: _Following) -> AsyncIterator[bytes]:
+    """The stream's bytes: the backlog in one write, then each batch of events the job hands
+    over (all that queued up while the stream waited) in one write; a keep-alive comment after
+    ``KEEPALIVE_S`` of silence. Each event is encoded once for all streams (:func:`_wire`)."""
     if following.over:
         return
-    for event in following.backlog:
-        yield _sse(event)
-        if event["type"] == "end":
-            return
+    sent = following.after
+    batches = [following.backlog]
     while True:
+        chunk, sent, ended = _frames(batches, sent)
+        if chunk:
+            yield chunk
+        if ended:
+            return
         try:
-            event = await asyncio.wait_for(following.queue.get(), KEEPALIVE_S)
+            async with asyncio.timeout(KEEPALIVE_S):
+                batches = [await following.queue.get()]
         except TimeoutError:
             if await request.is_disconnected():
                 return
-            yield ServerSentEvent(comment="keep-alive")
+            yield KEEPALIVE
+            batches = []
             continue
-        yield _sse(event)
-        if event["type"] == "end":
-            return
+        while not following.queue.empty():
+            batches.append(following.queue.get_nowait())
 
 
-def _sse(event: dict[str, Any]) -> ServerSentEvent:
+KEEPALIVE = b": keep-alive\n\n"
+
+
+def _frames(batches: list[list[dict[str, Any]]], sent: int) -> tuple[bytes, int, bool]:
+    """The wire bytes of the events in ``batches`` after seq ``sent``, up to the ``end`` event;
+    the last seq sent; whether the ``end`` event was among them."""
+    frames = []
+    for batch in batches:
+        for event in batch:
+            if event["seq"] <= sent:
+                continue  # in the backlog and in a batch too
+            frames.append(_wire(event))
+            sent = event["seq"]
+            if event["type"] == "end":
+                return b"".join(frames), sent, True
+    return b"".join(frames), sent, False
+
+
+def _wire(event: dict[str, Any]) -> bytes:
     """The event on the wire, made once and shared by every stream that sends it (the same event
     dict goes to each subscriber: a hundred browsers were a hundred encodings of it)."""
-    made = event.get("sse")
+    made = event.get("wire")
     if made is None:
-        made = event["sse"] = ServerSentEvent(
-            raw_data=to_json(event["data"], inf_nan_mode="null").decode(), event=event["type"], id=str(event["seq"])
-        )
+        data = to_json(event["data"], inf_nan_mode="null").decode()
+        made = event["wire"] = format_sse_event(data_str=data, event=event["type"], id=str(event["seq"]))
     return made

@@ -1,0 +1,58 @@
+"""How a job's events reach its streams: in batches, one wake-up of the server's loop for all
+that were emitted while it was busy, and each event sent once however the backlog and the
+batches overlap."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from typing import Any
+
+from server.api.routes.jobs import _frames
+from server.jobs import Job
+
+
+def test_events_emitted_while_the_loop_is_busy_reach_each_stream_as_one_batch() -> None:
+    job = Job(1, "exploration", {}, None)
+    emitted = threading.Event()
+
+    def physics() -> None:
+        for k in range(50):
+            job.emit("sample", {"k": k})
+        emitted.set()
+
+    async def follow() -> list[list[list[dict[str, Any]]]]:
+        loop = asyncio.get_running_loop()
+        subscriptions = [job.subscribe(loop) for _ in range(3)]
+        worker = threading.Thread(target=physics)
+        worker.start()
+        assert emitted.wait(30)  # the loop is held here, as a loop busy with a hundred streams is
+        worker.join()
+        await asyncio.sleep(0)  # the loop runs what the emits scheduled
+        got = []
+        for _backlog, queue, _over in subscriptions:
+            batches = []
+            while not queue.empty():
+                batches.append(queue.get_nowait())
+            got.append(batches)
+        return got
+
+    for batches in asyncio.run(follow()):
+        assert len(batches) == 1  # one batch, not fifty deliveries
+        assert [e["data"]["k"] for e in batches[0]] == list(range(50))
+    job.emit("sample", {"k": 50})  # no loop follows any more: nothing is held for one
+    assert not job._pending
+
+
+def test_a_stream_sends_each_event_once_in_order_up_to_the_end() -> None:
+    events = [{"seq": k, "type": "sample", "data": {"k": k}} for k in range(5)]
+    events.append({"seq": 5, "type": "end", "data": {}})
+    events.append({"seq": 6, "type": "sample", "data": {}})  # after the end: never sent
+    backlog, batch = events[:3], events[1:]  # subscribed while seq 1 and 2 were pending
+    chunk, sent, ended = _frames([backlog, batch], -1)
+    assert ended and sent == 5
+    text = chunk.decode()
+    assert [int(line[4:]) for line in text.splitlines() if line.startswith("id: ")] == [0, 1, 2, 3, 4, 5]
+    assert text.count("event: end") == 1 and text.endswith("\n\n")
+    resumed, sent, ended = _frames([events[:4]], 2)  # Last-Event-ID 2
+    assert not ended and sent == 3 and resumed.decode().count("id: ") == 1
