@@ -55,6 +55,16 @@ def _progress(total: int, desc: str, unit: str) -> Any:
 
 
 # -- explore -----------------------------------------------------------------------------
+def scratch_dir(prefix: str) -> Any:
+    """A temporary folder under the data folder (made first if it is not there yet), removed on
+    exit: where benches and soaks keep their own databases and files."""
+    import tempfile
+
+    data = get_settings().data_dir
+    data.mkdir(parents=True, exist_ok=True)
+    return tempfile.TemporaryDirectory(prefix=prefix, dir=data)
+
+
 def open_store() -> Any:
     from jenga_core.store.store import TrialStore
 
@@ -397,11 +407,10 @@ def cmd_bench_store(args: argparse.Namespace) -> int:
 
 def cmd_bench_server(args: argparse.Namespace) -> int:
     _prepare_gl()
-    import tempfile
 
     from server.bench import bench_server
 
-    with tempfile.TemporaryDirectory(prefix="jenga-bench-server-", dir=get_settings().data_dir) as tmp:
+    with scratch_dir("jenga-bench-server-") as tmp:
         result = bench_server(Path(tmp), runs=args.runs, window_s=args.window)
     if args.json:
         _emit_json(asdict(result))
@@ -428,11 +437,10 @@ def cmd_bench_server(args: argparse.Namespace) -> int:
 
 def cmd_bench_streams(args: argparse.Namespace) -> int:
     _prepare_gl()
-    import tempfile
 
     from server.bench import bench_streams
 
-    with tempfile.TemporaryDirectory(prefix="jenga-bench-streams-", dir=get_settings().data_dir) as tmp:
+    with scratch_dir("jenga-bench-streams-") as tmp:
         result = bench_streams(Path(tmp), clients=args.clients, window_s=args.window)
     if args.json:
         _emit_json({**asdict(result), "kept_rate": result.kept_rate, "lossless": result.lossless})
@@ -485,7 +493,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 def cmd_soak(args: argparse.Namespace) -> int:
     _prepare_gl()
-    import tempfile
 
     from server.soak import soak
 
@@ -494,7 +501,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
         f" {args.keep_jobs} ended jobs held",
         file=sys.stderr,
     )
-    with tempfile.TemporaryDirectory(prefix="jenga-soak-", dir=get_settings().data_dir) as tmp:
+    with scratch_dir("jenga-soak-") as tmp:
         result = soak(
             Path(tmp),
             sessions=args.sessions,

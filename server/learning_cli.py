@@ -13,7 +13,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from server.cli import BarMonitor, _emit_json, _positive_int, _prepare_gl, _progress, open_store
+from server.cli import BarMonitor, _emit_json, _positive_int, _prepare_gl, _progress, open_store, scratch_dir
 from server.settings import get_settings
 from server.version import code_version
 
@@ -495,11 +495,10 @@ def _run_evaluation(args: argparse.Namespace, evaluation: Evaluation, run_id: in
 
 def cmd_bench_evaluate(args: argparse.Namespace) -> int:
     _prepare_gl()
-    import tempfile
 
     from jenga_core.bench.evaluate import bench_evaluate
 
-    with tempfile.TemporaryDirectory(prefix="jenga-bench-evaluate-", dir=get_settings().data_dir) as tmp:
+    with scratch_dir("jenga-bench-evaluate-") as tmp:
         result = bench_evaluate(Path(tmp), budget=args.budget)
     if args.json:
         _emit_json(asdict(result))
