@@ -81,6 +81,7 @@ def create_app(settings: Settings) -> FastAPI:
                 workers=settings.job_workers,
                 watcher=lambda: _watcher(settings),
                 keep_finished=settings.keep_jobs,
+                stream_interval=settings.stream_interval,
             )
             stack.callback(sessions.close_all)
             stack.callback(jobs.cancel_all)

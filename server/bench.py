@@ -5,8 +5,10 @@ session's rate while a hundred browsers follow its job's event stream."""
 from __future__ import annotations
 
 import multiprocessing as mp
+import resource
 import statistics
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +19,7 @@ from jenga_core.bench.store import fill_runs
 from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.crowd import crowd_process
+from server.jobs import Job
 from server.live.viser_latency import measure_pose_latency
 from server.live.viser_view import ViserView
 from server.serving import serving
@@ -135,7 +138,11 @@ class StreamBench:
     """One session exploring; its push samples a second alone (``before`` and ``after``) and while
     ``clients`` streams follow its job's events from another process (``crowded``), each window
     ``window_s`` long. ``streamed``: the sample events the job emitted in the crowded window;
-    ``received``: how many of those each client got (all of them, when nothing is lost)."""
+    ``received``: how many of those each client got (all of them, when nothing is lost).
+    ``server_cores``: the CPU the lab's process used in each window (before, crowded, after), in
+    cores (CPU seconds a second); ``crowd_cores``: the clients' process over its life (connect,
+    the window, leaving), in cores: on a machine where they share the lab's cores, what they
+    take is not the server's doing."""
 
     clients: int
     window_s: float
@@ -144,24 +151,72 @@ class StreamBench:
     after: float
     streamed: int
     received: list[int]
+    server_cores: tuple[float, float, float]
+    crowd_cores: float
+    control: tuple[float, float, float]
+    """The same three windows' rates in a lab that no client follows: the rate each part of the
+    exploration has alone (pushes differ in cost, so the windows differ)."""
+    control_cores: tuple[float, float, float]
 
     @property
     def kept_rate(self) -> float:
-        """The crowded rate as a fraction of the mean alone rate."""
-        return self.crowded / (0.5 * (self.before + self.after))
+        """The crowded rate as a fraction of the control's rate over the same window."""
+        return self.crowded / self.control[1]
 
     @property
     def lossless(self) -> bool:
         return min(self.received) == self.streamed
 
 
-def bench_streams(folder: Path, clients: int = 100, window_s: float = 20.0) -> StreamBench:
-    """A served lab (viewers on) with one session exploring: its rate over a window alone, over
-    one while ``clients`` streams follow its job (from a process of their own, as browsers are),
-    and over one after they left."""
+def _crowded(job: Job, url: str, clients: int, rate: Callable[[], float]) -> tuple[float, int, list[int], float]:
+    """The crowded window of :func:`bench_streams`: ``clients`` streams follow ``job`` from a process
+    of their own; the rate, the samples streamed while all followed, how many each got, and the
+    cores the clients' process used over its life."""
+    ctx = mp.get_context("spawn")
+    children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    window, out = ctx.Array("q", [-1, -1]), ctx.Queue()
+    path = f"/api/v1/jobs/{job.id}/events?after={job.last_seq}"
+    crowd = ctx.Process(target=crowd_process, args=(url, path, clients, window, out), daemon=True)
+    crowd.start()
+    try:
+        if not job.wait_followed(clients, 120):
+            raise RuntimeError(f"only {job.subscribers} of {clients} streams connected within 120 s")
+        window[0] = job.last_seq
+        crowded = rate()
+        window[1] = job.last_seq
+        kept = job.kept_events(window[0], window[1])
+        if not kept or kept[0]["seq"] != window[0] + 1:
+            raise RuntimeError("the crowded window outlasted the events a job keeps: shorten --window")
+        streamed = sum(e["type"] == "sample" for e in kept)
+        counts = out.get(timeout=120)
+    finally:
+        crowd.join(60)
+        if crowd.is_alive():
+            crowd.kill()
+            crowd.join(10)
+    children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (children1.ru_utime + children1.ru_stime) - (children0.ru_utime + children0.ru_stime)
+    if isinstance(counts, str):
+        raise RuntimeError(f"the clients failed: {counts}")
+    return crowded, streamed, counts, cpu / (time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class _Windows:
+    rates: tuple[float, float, float]
+    cores: tuple[float, float, float]
+    streamed: int
+    received: list[int]
+    crowd_cores: float
+
+
+def _stream_windows(folder: Path, clients: int, window_s: float) -> _Windows:
+    """One served lab (viewers on), one session exploring towers from seed 0: its rate over three
+    windows, ``clients`` streams following its job in the middle one (none: the control)."""
+    folder.mkdir(parents=True, exist_ok=True)
     settings = Settings(data_dir=folder, viser_port=0, rerun_web_port=0, rerun_grpc_port=0)
     app = create_app(settings)
-    ctx = mp.get_context("spawn")
     with serving(app) as url, httpx.Client(base_url=f"{url}/api/v1", timeout=60) as client:
         sid = client.post("/sessions", json={"seed": 0}).json()["id"]
         app.state.sessions.get(sid).ready.result(timeout=120)
@@ -170,37 +225,47 @@ def bench_streams(folder: Path, clients: int = 100, window_s: float = 20.0) -> S
         if not job.first_sample.wait(120):
             raise RuntimeError(f"job {job.id} streamed no sample within 120 s: {job.error}")
 
+        cores: list[float] = []
+
         def rate() -> float:
-            start, t0 = job.samples, time.perf_counter()
+            start, t0, cpu0 = job.samples, time.perf_counter(), time.process_time()
             time.sleep(window_s)  # the measurement window
-            return (job.samples - start) / (time.perf_counter() - t0)
+            seconds = time.perf_counter() - t0
+            cores.append((time.process_time() - cpu0) / seconds)
+            return (job.samples - start) / seconds
 
         before = rate()
-        window, out = ctx.Array("q", [-1, -1]), ctx.Queue()
-        path = f"/api/v1/jobs/{job.id}/events?after={job.last_seq}"
-        crowd = ctx.Process(target=crowd_process, args=(url, path, clients, window, out), daemon=True)
-        crowd.start()
-        try:
-            if not job.wait_followed(clients, 120):
-                raise RuntimeError(f"only {job.subscribers} of {clients} streams connected within 120 s")
-            window[0] = job.last_seq
-            crowded = rate()
-            window[1] = job.last_seq
-            kept = job.kept_events(window[0], window[1])
-            if not kept or kept[0]["seq"] != window[0] + 1:
-                raise RuntimeError("the crowded window outlasted the events a job keeps: shorten --window")
-            streamed = sum(e["type"] == "sample" for e in kept)
-            counts = out.get(timeout=120)
-        finally:
-            crowd.join(60)
-            if crowd.is_alive():
-                crowd.kill()
-        if isinstance(counts, str):
-            raise RuntimeError(f"the clients failed: {counts}")
-        job.wait_unsubscribed(60)
+        if clients:
+            crowded, streamed, counts, crowd_cores = _crowded(job, url, clients, rate)
+            job.wait_unsubscribed(60)
+        else:
+            crowded, streamed, counts, crowd_cores = rate(), 0, [], 0.0
         after = rate()
         if job.terminal:
             raise RuntimeError(f"job {job.id} ended during the bench ({job.status}): the windows are too long")
         client.post(f"/jobs/{job.id}/cancel")
         job.ended.wait(60)
-    return StreamBench(clients, window_s, before, crowded, after, streamed, counts)
+    return _Windows((before, crowded, after), (cores[0], cores[1], cores[2]), streamed, counts, crowd_cores)
+
+
+def bench_streams(folder: Path, clients: int = 100, window_s: float = 20.0) -> StreamBench:
+    """A control lab, then a crowded one, each with one session exploring the same towers
+    (the exploration is deterministic, so the same windows meet the same pushes): the rate over a
+    window alone, over one while ``clients`` streams follow its job (from a process of their own,
+    as browsers are; the control has none) and over one after they left."""
+    control = _stream_windows(folder / "control", 0, window_s)
+    crowd = _stream_windows(folder / "crowd", clients, window_s)
+    before, crowded, after = crowd.rates
+    return StreamBench(
+        clients,
+        window_s,
+        before,
+        crowded,
+        after,
+        crowd.streamed,
+        crowd.received,
+        crowd.cores,
+        crowd.crowd_cores,
+        control.rates,
+        control.cores,
+    )

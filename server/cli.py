@@ -449,12 +449,18 @@ def cmd_bench_streams(args: argparse.Namespace) -> int:
     print(
         f"  samples/s  alone {result.before:.1f}, with {result.clients} streams {result.crowded:.1f},"
         f" alone again {result.after:.1f} over {result.window_s:.0f} s each"
-        f" ({100 * result.kept_rate:.0f}% of the rate kept)"
+    )
+    control = ", ".join(f"{r:.1f}" for r in result.control)
+    print(
+        f"  control    {control} samples/s in the same windows with no client: the crowded window kept"
+        f" {100 * result.kept_rate:.0f}% of its rate"
     )
     print(
         f"  received   {min(result.received)} to {max(result.received)} of the {result.streamed} samples"
         f" streamed while every client followed ({'none lost' if result.lossless else 'SOME LOST'})"
     )
+    lab = ", ".join(f"{c:.2f}" for c in result.server_cores)
+    print(f"  CPU        the lab {lab} cores in the three windows; the clients' process {result.crowd_cores:.2f} cores")
     return 0 if result.lossless else 1
 
 

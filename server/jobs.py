@@ -67,8 +67,19 @@ class Job:
     """
 
     def __init__(
-        self, job_id: int, kind: str, params: dict[str, Any], session_id: int | None, max_events: int = 5000
+        self,
+        job_id: int,
+        kind: str,
+        params: dict[str, Any],
+        session_id: int | None,
+        max_events: int = 5000,
+        *,
+        stream_interval: float = 0.0,
     ) -> None:
+        if not 0.0 <= stream_interval <= 1.0:
+            raise ValueError(f"stream_interval must be 0 to 1 s, got {stream_interval}")
+        self.stream_interval = stream_interval
+        """Seconds a batch of events waits for more before it goes to the streams (0: at once)."""
         self.id = job_id
         self.kind = kind
         self.params = params
@@ -129,7 +140,9 @@ class Job:
         of that loop), and the events emitted before it runs join the same batch. So a loop kept
         busy by many streams wakes less often, not once an event per stream, and a stream sends
         a batch as one write. A stream may see an event both in its backlog and in a batch (it
-        subscribed in between): streams skip what they have sent (by ``seq``)."""
+        subscribed in between): streams skip what they have sent (by ``seq``). With a
+        ``stream_interval`` a batch also waits that long for more, so a stream writes at most
+        1 / stream_interval times a second however fast the job emits."""
         with self._lock:
             seq = self._seq
             event = {"seq": seq, "type": type_, "data": data}
@@ -145,12 +158,19 @@ class Job:
                 pending.append(event)
         for loop in wake:
             try:
-                loop.call_soon_threadsafe(self._flush, loop)
+                loop.call_soon_threadsafe(self._flush_soon, loop)
             except RuntimeError:  # that loop is closed: its clients are gone
                 with self._lock:
                     self._pending.pop(loop, None)
                     self._subscribers = [(lp, q) for lp, q in self._subscribers if lp is not loop]
                     self._followers.notify_all()
+
+    def _flush_soon(self, loop: asyncio.AbstractEventLoop) -> None:
+        """On ``loop``: flush now, or after ``stream_interval`` (the events emitted meanwhile join)."""
+        if self.stream_interval > 0:
+            loop.call_later(self.stream_interval, self._flush, loop)
+        else:
+            self._flush(loop)
 
     def _flush(self, loop: asyncio.AbstractEventLoop) -> None:
         """On ``loop``: hand the events pending for it to each of its streams, as one batch."""
@@ -316,15 +336,17 @@ class JobManager:
         workers: int = 1,
         watcher: Callable[[], ConceptInference | None] | None = None,
         keep_finished: int = 100,
+        stream_interval: float = 0.0,
     ) -> None:
         """``watcher`` gives the inference that watches pushes no model steers (exploration),
         so that people see a belief; called once, on the first such job. ``keep_finished``: the
         ended jobs held in memory (each with the tail of its event stream, about a megabyte); older
         ones are let go, their runs staying in the database, so a lab that runs for days holds a
-        bounded number of jobs."""
+        bounded number of jobs. ``stream_interval``: each job's :attr:`Job.stream_interval`."""
         if keep_finished < 1:
             raise ValueError(f"keep_finished must be at least 1, got {keep_finished}")
         self.keep_finished = keep_finished
+        self.stream_interval = stream_interval
         self._forgotten: dict[int, int | None] = {}
         """Ended jobs let go: id -> run id (a few bytes each), to say where they went."""
         self.store = store
@@ -372,7 +394,9 @@ class JobManager:
     ) -> Job:
         """Claim the session, open the run, queue the job; returns it (status ``queued``)."""
         with self._lock:
-            job = Job(self._next, kind, params, None if session is None else session.id)
+            job = Job(
+                self._next, kind, params, None if session is None else session.id, stream_interval=self.stream_interval
+            )
             self._next += 1
         if session is not None:
             session.claim(job.id)  # SessionBusy: nothing was recorded

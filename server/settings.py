@@ -46,6 +46,10 @@ class Settings(BaseSettings):
     keep_jobs: int = Field(default=100, ge=1, le=100_000)
     """``JENGA_KEEP_JOBS``: ended jobs the server holds in memory with the tail of their event
     streams (about a megabyte each); older ones are let go (their runs stay in the database)."""
+    stream_interval: float = Field(default=0.05, ge=0.0, le=1.0)
+    """``JENGA_STREAM_INTERVAL``: a job's events go to its streams at most this often, in seconds,
+    those emitted meanwhile in one write (0: each batch at once). At the default, 20 writes a
+    second a stream, a hundred browsers on one session cost its physics less."""
     max_job_workers: int = Field(default=max(1, os.cpu_count() or 1), ge=1, le=1024)
     """``JENGA_MAX_JOB_WORKERS``: worker processes one evaluation may ask for at most (default:
     this machine's cores; more only with a Ray cluster's)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from typing import Any
 
 from server.api.routes.jobs import _frames
@@ -56,3 +57,28 @@ def test_a_stream_sends_each_event_once_in_order_up_to_the_end() -> None:
     assert text.count("event: end") == 1 and text.endswith("\n\n")
     resumed, sent, ended = _frames([events[:4]], 2)  # Last-Event-ID 2
     assert not ended and sent == 3 and resumed.decode().count("id: ") == 1
+
+
+def test_with_a_stream_interval_a_batch_waits_for_the_events_that_follow() -> None:
+    job = Job(1, "exploration", {}, None, stream_interval=0.2)
+
+    def physics() -> None:
+        for k in range(10):
+            job.emit("sample", {"k": k})
+
+    async def follow() -> tuple[list[list[dict[str, Any]]], float]:
+        _backlog, queue, _over = job.subscribe(asyncio.get_running_loop())
+        t0 = time.perf_counter()
+        worker = threading.Thread(target=physics)
+        worker.start()  # the loop stays free: without the interval each event could go alone
+        first = await asyncio.wait_for(queue.get(), 10)
+        waited = time.perf_counter() - t0
+        worker.join()
+        batches = [first]
+        while not queue.empty():
+            batches.append(queue.get_nowait())
+        return batches, waited
+
+    batches, waited = asyncio.run(follow())
+    assert [[e["data"]["k"] for e in b] for b in batches] == [list(range(10))]
+    assert waited >= 0.15  # it waited the interval (less a margin for the clock)
