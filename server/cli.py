@@ -500,11 +500,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def cmd_soak(args: argparse.Namespace) -> int:
     _prepare_gl()
 
+    from server.memory import allocator
     from server.soak import soak
 
     print(
         f"jenga soak: {args.sessions} sessions exploring, {args.clients} clients, {args.minutes:g} min,"
-        f" {args.keep_jobs} ended jobs held",
+        f" {args.keep_jobs} ended jobs held, allocator {allocator()}",
         file=sys.stderr,
     )
     with scratch_dir("jenga-soak-") as tmp:
@@ -536,7 +537,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
         f" ({'settled' if result.memory_settled else 'still growing'}), {mem[-1]:.0f} MB once the jobs were cancelled"
     )
     growth = ", ".join(f"{g:+.1f}" for g in result.growth_mb_per_minute)
-    print(f"  growth         {growth} MB a minute over each third")
+    print(f"  growth         {growth} MB a minute over each third (allocator {result.allocator})")
     return 0 if result.errors == 0 and result.samples_lost == 0 else 1
 
 

@@ -25,6 +25,7 @@ from fastapi import FastAPI
 
 from server.app import create_app
 from server.jobs import Job
+from server.memory import allocator
 from server.serving import serving
 from server.settings import Settings
 
@@ -45,6 +46,8 @@ class SoakResult:
     errors: int
     error_examples: list[str]
     samples_lost: int
+    allocator: str = "unknown"
+    """The C allocator of the lab's process (:func:`server.memory.allocator`)."""
     rss_mb: list[float] = field(default_factory=list)
     """Resident memory of this process (server and clients), sampled evenly over the soak, and
     once more after its jobs were cancelled."""
@@ -222,6 +225,7 @@ def soak(
         errors=len(tally.errors),
         error_examples=tally.errors[:5],
         samples_lost=lost,
+        allocator=allocator(),
         rss_mb=rss,
         rss_seconds=rss_t,
     )
