@@ -153,7 +153,7 @@ class Job:
             wake = []
             for loop in {loop for loop, _ in self._subscribers}:
                 pending = self._pending.setdefault(loop, [])
-                if not pending:
+                if not pending or loop.is_closed():  # a closed loop never flushes: find out below
                     wake.append(loop)
                 pending.append(event)
         for loop in wake:

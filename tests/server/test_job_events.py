@@ -82,3 +82,14 @@ def test_with_a_stream_interval_a_batch_waits_for_the_events_that_follow() -> No
     batches, waited = asyncio.run(follow())
     assert [[e["data"]["k"] for e in b] for b in batches] == [list(range(10))]
     assert waited >= 0.15  # it waited the interval (less a margin for the clock)
+
+
+def test_streams_of_a_loop_that_closed_before_its_flush_are_let_go() -> None:
+    job = Job(1, "exploration", {}, None)
+    loop = asyncio.new_event_loop()
+    job.subscribe(loop)
+    job.emit("sample", {"k": 0})  # its flush waits for the loop, which never runs it
+    loop.close()
+    for k in range(1, 4):
+        job.emit("sample", {"k": k})
+    assert job.subscribers == 0 and not job._pending, "no event is held for a loop that is gone"
