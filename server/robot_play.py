@@ -16,9 +16,15 @@ over them (as the push primitive ramps it every physics step): one jump a sample
 fingertip stop and go, and its filtered force then errs about 0.13 N (median) against 0.03 N."""
 
 
+ROBOT_HANDOVER_MARGIN = 0.003
+"""A robot session hands a block to the gripper once the fingertip is this far past the trigger
+(``RobotGameConfig.handover_margin``): the 3.1 mm by which the fingertip outran the block's centre
+on the push that ended tower 1003's robot game (an off-centre push turns the block)."""
+
+
 def robot_game_config() -> RobotGameConfig:
     """How a robot session's games move and sense through a driver (and ``jenga calibrate``'s pushes)."""
-    return RobotGameConfig(motions_per_sample=ROBOT_MOTIONS_PER_SAMPLE)
+    return RobotGameConfig(motions_per_sample=ROBOT_MOTIONS_PER_SAMPLE, handover_margin=ROBOT_HANDOVER_MARGIN)
 
 
 def calibration_file(settings: Settings, driver: str) -> Path:

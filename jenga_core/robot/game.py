@@ -233,6 +233,12 @@ class RobotGameConfig:
     sample's duration (the servo's own dynamics shape the move); more ramp the target linearly
     over that many motions of equal duration (as the sim session's push primitive ramps it every
     physics step). The force limit is checked after each (the guarded move)."""
+    handover_margin: float = 0.0
+    """Metres beyond the extraction trigger that the fingertip must have travelled past its
+    standoff before a push hands over to extract/place (the estimated ``q_x`` must reach the
+    trigger too). A push off the block's centre turns the block, so the contact point travels
+    further than the block's centre: on tower 1003 of the robot comparison the fingertip had gone
+    35 mm past the standoff, the block's centre truly 31.9 mm, and the gripper could not grasp it."""
     force_filter_cutoff: float | None = None
     """Cut-off (Hz) of the first-order low-pass filter on the driver's force readings, whose lag the
     force limit undoes (:class:`LagCompensated`); None: the driver's own
@@ -240,6 +246,8 @@ class RobotGameConfig:
     (its readings taken as the force itself)."""
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.handover_margin) and 0.0 <= self.handover_margin <= 0.01):
+            raise ValueError(f"RobotGameConfig.handover_margin must be 0 to 0.01 m, got {self.handover_margin}")
         if self.motions_per_sample < 1:
             raise ValueError(f"RobotGameConfig.motions_per_sample must be >= 1, got {self.motions_per_sample}")
         cutoff = self.force_filter_cutoff
@@ -450,7 +458,8 @@ class _PushRun:
             reach = float(self.target[0] - self.start_x) - cfg.standoff
             if force > cfg.force_limit:
                 return PushEnd.FORCE_LIMIT
-            if extract_displacement is not None and min(state[0], reach) >= extract_displacement:
+            margin = self.player.options.handover_margin
+            if extract_displacement is not None and min(state[0], reach - margin) >= extract_displacement:
                 return PushEnd.EXTRACTABLE
             if goal_displacement is not None and min(state[0], reach) >= goal_displacement:
                 return PushEnd.GOAL

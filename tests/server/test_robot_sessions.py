@@ -29,7 +29,7 @@ from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.live.events import BlockBox, CameraEvent, SampleEvent, TowerFrame
 from server.live.rerun_log import CAMERA, RerunLog, camera_overlay
-from server.robot_play import ROBOT_MOTIONS_PER_SAMPLE, calibration_file, robot_play_fields
+from server.robot_play import ROBOT_HANDOVER_MARGIN, ROBOT_MOTIONS_PER_SAMPLE, calibration_file, robot_play_fields
 from server.settings import Settings
 
 WAIT_S = 240.0
@@ -138,6 +138,7 @@ def test_a_robot_sessions_games_are_stamped_robot_with_their_perception(
     params = robot["params"]
     assert params["driver"] == settings.robot_driver == "emulated" and params["observation"] == "driver"
     assert params["robot_game"]["motions_per_sample"] == ROBOT_MOTIONS_PER_SAMPLE
+    assert params["robot_game"]["handover_margin"] == ROBOT_HANDOVER_MARGIN
     assert params["segmenter"] == ("segnet" if settings.perception_weights.is_file() else "classical")
     # the driver's own measured noise (``jenga calibrate``'s file, shipped for the emulated rig)
     calibrated = DriverCalibration.load(calibration_file(settings, "emulated")).observation_std

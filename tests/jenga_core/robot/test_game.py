@@ -136,6 +136,23 @@ def test_a_game_through_the_registered_driver_has_well_formed_records(played: _P
     assert game.sim_time > sum(t.seconds for t in game.transfers) > 0
 
 
+def test_a_handover_margin_pushes_the_fingertip_past_the_trigger_by_it(played: _Played, rig: EmulatedRig) -> None:
+    plain = played.game.pushes[0]
+    assert plain.end == PushEnd.EXTRACTABLE
+    options = RobotGameConfig(handover_margin=0.003)
+    game = play_robot_game(
+        rig, PolicyController(ConstantPush()), PlayConfig(max_pushes=1), tower_seed=0, options=options
+    )
+    [push] = game.pushes
+    assert push.end == PushEnd.EXTRACTABLE and game.extractions[0].end == ExtractionEnd.PLACED
+    # the fingertip's travel binds now: the push runs until it is 3 mm further past the standoff
+    assert len(push.samples) >= len(plain.samples) + 1
+    standoff, trigger = PushConfig().standoff, PlayConfig().extract.trigger_displacement
+    assert len(push.samples) * PushConfig().step_length - standoff >= trigger + 0.003 - 1e-9
+    with pytest.raises(ValueError, match="handover_margin"):
+        RobotGameConfig(handover_margin=-0.001)
+
+
 def test_the_estimates_differ_from_the_truth_by_millimetres(played: _Played) -> None:
     errors = played.game.errors()
     assert errors.shape[1] == STATE_DIM and len(errors) == sum(len(p.samples) + 1 for p in played.game.pushes)
