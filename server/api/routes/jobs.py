@@ -166,7 +166,19 @@ async def _following(
 
 _EVENT_STREAM = {
     "description": "the job's events as Server-Sent Events (``event:`` its type, ``id:`` its seq, ``data:`` JSON)",
-    "content": {"text/event-stream": {"schema": {"type": "string"}}},
+    "content": {
+        "text/event-stream": {
+            "itemSchema": {  # each event, as FastAPI's own SSE responses describe theirs
+                "type": "object",
+                "properties": {
+                    "data": {"type": "string"},
+                    "event": {"type": "string"},
+                    "id": {"type": "string"},
+                    "retry": {"type": "integer", "minimum": 0},
+                },
+            }
+        }
+    },
 }
 
 
