@@ -40,8 +40,10 @@ recorder and Table 1 take them unchanged), but everything the game knows comes t
   3 N (the stuck blocks' break-free range) before the fingertip stopped. The state's ``f`` stays
   the filtered reading (the paper's "low-pass filtered measurement"). The trigger needs the estimated
   ``q_x`` at it *and* the fingertip's commanded travel past the standoff at it too (a block is not
-  out further than the fingertip pushed it): a camera estimate running a few millimetres ahead
-  (the learned segmenter's, on a high block) no longer hands over to a gripper that cannot grasp.
+  out further than the fingertip pushed it), the travel by ``RobotGameConfig.handover_margin``
+  beyond it (an off-centre push turns the block, whose centre then travels less than the
+  fingertip): a camera estimate running a few millimetres ahead (the learned segmenter's, on a
+  high block) no longer hands over to a gripper that cannot grasp.
 - **Extract/place**: through the driver's :class:`~jenga_core.robot.interface.Manipulator`, into a
   top slot drawn as ``play_game`` draws it. A driver without one ends the game at the first
   extractable block (:attr:`RobotGameEnd.NO_MANIPULATOR`).
