@@ -166,11 +166,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from jenga_core.robot.calibrate import measure_driver
     from jenga_core.robot.interface import RobotError
     from jenga_core.robot.registry import load_driver
-    from server.robot_play import calibration_file, robot_game_config, robot_play_fields
+    from server.robot_play import calibration_file, robot_game_config, robot_segmenter
 
     settings = get_settings()
     towers = tuple(args.towers) if args.towers else CALIBRATION_TOWERS
-    how = robot_play_fields(settings, args.robot)
+    how = robot_segmenter(settings)  # not the driver's present calibration: it may be what is being redone
     segmenter = segmenter_factory(how["segmenter"], how.get("segmenter_weights"))()
     out = args.out or calibration_file(settings, args.robot)
     per_tower = CalibrationConfig().movable + CalibrationConfig().stuck

@@ -50,7 +50,13 @@ def robot_play_fields(settings: Settings, driver: str | None = None) -> dict[str
         calibration = calibration_file(settings, name)
         if calibration.is_file():
             how["observation_std"] = DriverCalibration.load(calibration).observation_std
+    return how | robot_segmenter(settings)
+
+
+def robot_segmenter(settings: Settings) -> dict[str, Any]:
+    """The segmenter robot sessions see with (``PlayRequest`` fields): the learned network when its
+    weights file is there, else the classical baseline."""
     weights = settings.perception_weights
     if weights.is_file():
-        return how | {"segmenter": "segnet", "segmenter_weights": weights}
-    return how | {"segmenter": "classical"}
+        return {"segmenter": "segnet", "segmenter_weights": weights}
+    return {"segmenter": "classical"}

@@ -94,7 +94,10 @@ def test_play_through_the_robot_driver_records_a_robot_run(lab: Path) -> None:
     assert unknown.returncode != 0 and "no-such-rig" in unknown.stderr
 
 
-def test_calibrate_measures_a_driver_and_writes_the_file_its_games_read(lab: Path) -> None:
+def test_calibrate_measures_a_driver_and_writes_the_file_its_games_read(
+    lab: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("JENGA_ROBOT_CALIBRATION_DIR", str(lab / "calibration"))
     out = lab / "calibration" / "emulated.json"
     args = ["calibrate", "--robot", "emulated", "--towers", "999", "--steps", "2", "--out", str(out), "--json"]
     done = run_jenga(args, lab)
@@ -104,5 +107,9 @@ def test_calibrate_measures_a_driver_and_writes_the_file_its_games_read(lab: Pat
     samples, pushes = doc["samples"], doc["pushes"]
     assert isinstance(samples, int) and isinstance(pushes, int)
     assert DriverCalibration.load(out).samples == samples >= 2 * pushes > 0
+    out.write_text("{not json")  # a corrupt calibration is redone (at the setting's place), not refused
+    redone = run_jenga([a for a in args if a not in ("--out", str(out))], lab)
+    assert redone.returncode == 0, redone.stderr
+    assert one_json_object(redone.stdout)["file"] == str(out) and DriverCalibration.load(out).samples == samples
     unknown = run_jenga(["calibrate", "--robot", "no-such-rig", "--json"], lab)
     assert unknown.returncode != 0 and "no-such-rig" in unknown.stderr and not unknown.stdout
