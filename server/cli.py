@@ -15,10 +15,13 @@ import sys
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from server.settings import get_settings
 from server.version import code_version
+
+if TYPE_CHECKING:
+    from server.soak import SoakReading
 
 
 def _prepare_gl() -> None:
@@ -497,6 +500,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _soak_progress(reading: SoakReading) -> None:
+    print(
+        f"  {reading.seconds / 60:6.1f} min  {reading.rss_mb:7.1f} MB  {reading.samples} samples,"
+        f" {reading.jobs_ended} jobs ended, {reading.requests} requests, {reading.errors} errors",
+        file=sys.stderr,
+        flush=True,
+    )
+
+
 def cmd_soak(args: argparse.Namespace) -> int:
     _prepare_gl()
 
@@ -516,6 +528,7 @@ def cmd_soak(args: argparse.Namespace) -> int:
             seconds=60 * args.minutes,
             keep_jobs=args.keep_jobs,
             max_pushes=args.max_pushes,
+            progress=_soak_progress,
         )
     doc = {
         **asdict(result),

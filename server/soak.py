@@ -17,6 +17,7 @@ import os
 import random
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +29,19 @@ from server.jobs import Job
 from server.memory import allocator
 from server.serving import serving
 from server.settings import Settings
+
+
+@dataclass(frozen=True)
+class SoakReading:
+    """One memory reading while the soak runs: ``seconds`` from its start, the resident memory
+    (MB), samples explored so far, jobs ended, client requests made and errors seen."""
+
+    seconds: float
+    rss_mb: float
+    samples: int
+    jobs_ended: int
+    requests: int
+    errors: int
 
 
 @dataclass(frozen=True)
@@ -157,11 +171,13 @@ def soak(
     seconds: float = 600.0,
     keep_jobs: int = 10,
     max_pushes: int | None = None,
+    progress: Callable[[SoakReading], None] | None = None,
 ) -> SoakResult:
     """Run the soak in ``folder`` (a fresh lab there); see the module. ``keep_jobs``: the ended
     jobs the lab holds (``JENGA_KEEP_JOBS``); a soak of minutes ends tens of jobs, so it holds few
     to show that memory stops growing once they are let go, not only that it grows slowly.
-    ``max_pushes``: each job's exploration stops after that many (None: its whole tower)."""
+    ``max_pushes``: each job's exploration stops after that many (None: its whole tower).
+    ``progress`` is called with each memory reading as it is taken (a soak runs for hours)."""
     settings = Settings(data_dir=folder, viewers=False, max_sessions=sessions, keep_jobs=keep_jobs)
     app = create_app(settings)
     tally = _Tally()
@@ -196,6 +212,11 @@ def soak(
             if not rss or now - t0 >= len(rss) * seconds / 30:
                 rss.append(_rss_mb())
                 rss_t.append(now - t0)
+                if progress is not None:
+                    with tally.lock:
+                        requests, errors = tally.requests, len(tally.errors)
+                    done = sum(job.samples for job in ended) + sum(job.samples for job in current.values())
+                    progress(SoakReading(now - t0, rss[-1], done, len(ended), requests, errors))
             current[ids[0]].ended.wait(0.5)
         wall = time.monotonic() - t0
         stop.set()

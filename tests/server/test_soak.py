@@ -3,15 +3,17 @@ sample and see no error; and the memory verdict and growth figures it prints."""
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import pytest
 
-from server.soak import SoakResult, soak
+from server.soak import SoakReading, SoakResult, soak
 
 
 def test_a_short_soak_loses_nothing_and_samples_the_memory(tmp_path: Path) -> None:
-    result = soak(tmp_path, sessions=2, clients=3, seconds=25.0, keep_jobs=1, max_pushes=2)
+    readings: list[SoakReading] = []
+    result = soak(tmp_path, sessions=2, clients=3, seconds=25.0, keep_jobs=1, max_pushes=2, progress=readings.append)
     assert result.errors == 0, result.error_examples
     assert result.samples_lost == 0 and result.jobs_failed == 0
     assert result.jobs_finished >= 2, "short jobs end within the soak (and are let go: keep_jobs=1)"
@@ -19,6 +21,12 @@ def test_a_short_soak_loses_nothing_and_samples_the_memory(tmp_path: Path) -> No
     assert len(result.rss_mb) == len(result.rss_seconds) >= 4
     assert result.rss_seconds == sorted(result.rss_seconds) and result.rss_seconds[-2] <= result.seconds
     assert len(result.growth_mb_per_minute) == 3
+    # progress: one reading as each memory sample is taken, the same figures, counts that only grow
+    assert [r.rss_mb for r in readings] == result.rss_mb[:-1]
+    assert [r.seconds for r in readings] == result.rss_seconds[:-1]
+    for before, after in itertools.pairwise(readings):
+        assert after.samples >= before.samples and after.requests >= before.requests
+    assert readings[-1].samples > 0 and readings[-1].errors == 0
 
 
 def _result(rss: list[float]) -> SoakResult:
