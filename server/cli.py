@@ -36,6 +36,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _mm_list(text: str) -> tuple[float, ...]:
+    """A comma list of finite millimetre values, e.g. ``0,5,-5``."""
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be numbers (mm) separated by commas, got {text!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"must be finite numbers (mm), got {text!r}")
+    return values
+
+
 def _jsonable(obj: Any) -> Any:
     """Turn dataclass dicts into JSON-safe values (NaN and infinities become null)."""
     if isinstance(obj, float):
@@ -355,7 +366,7 @@ def cmd_bench_perception(args: argparse.Namespace) -> int:
     _prepare_gl()
     import torch
 
-    from jenga_core.bench.perception import bench_perception
+    from jenga_core.bench.perception import LOST_MM, bench_perception
     from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
 
     torch.set_num_threads(1)  # one core, as the other figures
@@ -365,7 +376,8 @@ def cmd_bench_perception(args: argparse.Namespace) -> int:
         segmenters["segnet"] = SegNetSegmenter(load_segnet(weights)[0])
     else:
         print(f"jenga bench perception: no learned segmenter at {weights} (JENGA_PERCEPTION_WEIGHTS)", file=sys.stderr)
-    result = bench_perception(args.seed, pushes=args.pushes, steps=args.steps, segmenters=segmenters)
+    offsets = tuple(w / 1000 for w in args.offsets)
+    result = bench_perception(args.seed, pushes=args.pushes, steps=args.steps, segmenters=segmenters, offsets=offsets)
     doc = asdict(result)
     if args.json:
         _emit_json(doc)
@@ -384,6 +396,11 @@ def cmd_bench_perception(args: argparse.Namespace) -> int:
         print(
             f"  {'':14s} instance IoU {f.push_iou:.2f} on the push frames, {f.synthetic_iou:.2f} on synthetic;"
             f" {f.ms_per_frame:.0f} ms a frame (target < 100)"
+        )
+        print(
+            f"  {'':14s} lost (end > {LOST_MM:g} mm) {f.lost_pushes}/{result.pushes} pushes, worst end"
+            f" {f.worst_end_mm:.1f} mm, {f.recoveries} recovered frames; camera alone: {f.camera_only_all_mm:.2f} mm,"
+            f" lost {f.camera_only_lost_pushes}/{result.pushes}, worst end {f.camera_only_worst_end_mm:.1f} mm"
         )
     return 0
 
@@ -647,6 +664,13 @@ def _add_bench_commands(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="the tower")
     p.add_argument("--pushes", type=_positive_int, default=3)
     p.add_argument("--steps", type=_positive_int, default=30, help="samples a push at most")
+    p.add_argument(
+        "--offsets",
+        type=_mm_list,
+        default=(0.0,),
+        help="contact locations to push each block at, mm across the face from its centre"
+        " (comma list; clipped to what the fingertip can reach)",
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_perception)
     p = bench.add_parser("store", help="trial database insert, read-back and query speed")

@@ -93,6 +93,20 @@ def penetration(
     return worst
 
 
+def finger_gap(states: np.ndarray, length: float, width: float, finger: np.ndarray, radius: float) -> np.ndarray:
+    """The gap (metres, (n,)) between a fingertip sphere of ``radius`` at layer-frame point
+    ``finger`` (2,) and the block footprint ``length`` x ``width`` at states (n, 3): the distance
+    from the sphere's surface to the footprint, negative when the sphere enters it (by how deep)."""
+    s = np.atleast_2d(np.asarray(states, dtype=float))
+    d = np.asarray(finger, dtype=float)[:2][None, :] - s[:, :2]
+    c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
+    local = np.abs(np.stack([c * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + c * d[:, 1]], axis=1))
+    over = local - 0.5 * np.array([length, width])
+    outside = np.linalg.norm(np.maximum(over, 0.0), axis=1)
+    inside = np.minimum(np.max(over, axis=1), 0.0)
+    return outside + inside - radius
+
+
 def keep_best(states: np.ndarray, scores: np.ndarray, n_best: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``n_best`` states (k, 3) with the highest scores, and those scores (k,), best first."""
     order = np.argsort(-scores, kind="stable")[:n_best]

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from jenga_core.perception.camera import PATCH_SIZE, Camera, crop_patch, patch_offset
-from jenga_core.perception.hmm import ForwardViterbi, HMMConfig, grid_window, keep_best, penetration
+from jenga_core.perception.hmm import ForwardViterbi, HMMConfig, finger_gap, grid_window, keep_best, penetration
 from jenga_core.perception.layout import Slot, layout_centre
 from jenga_core.perception.segment import Segmenter
 from jenga_core.perception.templates import BlockTemplate, occluder_mask
@@ -35,6 +35,20 @@ class TrackerConfig:
     median error at the end of pushes 2.7 mm with +-6 mm, 2.1 mm with +-2 mm; worst push 32 mm, 6 mm)."""
     penetration_tolerance: float = 0.0005
     """Overlap with a layer neighbour's footprint (metres) still taken as touching, not penetrating."""
+    use_fingertip: bool = True
+    """Hold the block against the fingertip when frames come with one; False tracks from the camera
+    alone (the fingertip ignored), as the supplement's tracker does."""
+    finger_tolerance: float = 0.001
+    """How deep (metres) the fingertip may seem to enter the block's footprint: the grid's 2 mm
+    and the fingertip's measured pose. Beyond it a state penetrates the fingertip."""
+    finger_slack: float = 0.002
+    """How far (metres) a block the fingertip has reached may lie from it. Only the fingertip moves
+    a block: when it has advanced into the block's last estimate, the block went with it, so states
+    further than this from the fingertip are implausible (the segment alone let merged segments
+    pull the track ahead of the fingertip by 10-20 mm, never to come back)."""
+    recovery_window: tuple[int, int, int] = (8, 3, 3)
+    """Search half-widths (cells) used when :attr:`window` holds no plausible state: the track is
+    lost (it lags or leads the fingertip), and is found again within +-16 mm, +-6 mm, +-9 degrees."""
     pick_overlap: float = 0.5
     """A segment is the block's when this share of its area lies in the predicted silhouette."""
     pick_dilate: int = 3
@@ -42,12 +56,20 @@ class TrackerConfig:
     patch_size: int = PATCH_SIZE
 
     def __post_init__(self) -> None:
-        if min(self.window) < 0:
-            raise ValueError(f"window half-widths must be >= 0 cells, got {self.window}")
+        if min(self.window) < 0 or min(self.recovery_window) < 0:
+            raise ValueError(f"window half-widths must be >= 0 cells, got {self.window}, {self.recovery_window}")
+        if any(r < w for r, w in zip(self.recovery_window, self.window, strict=True)):
+            raise ValueError(f"recovery_window {self.recovery_window} must hold window {self.window}")
+        if self.finger_tolerance < 0 or self.finger_slack < 0:
+            raise ValueError("finger_tolerance and finger_slack must be >= 0 metres")
         if not 0.0 < self.pick_overlap <= 1.0:
             raise ValueError(f"pick_overlap must be in (0, 1], got {self.pick_overlap}")
         if self.pick_dilate < 0 or self.patch_size <= 0:
             raise ValueError("pick_dilate must be >= 0 and patch_size > 0")
+
+
+Fingertip = tuple[np.ndarray, float]
+"""The robot's fingertip at a frame: its centre (3,) metres, world frame, and its radius, metres."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,29 +122,41 @@ class PushTracker:
         self.viterbi = ForwardViterbi(self.config.hmm)
         self.observed: list[np.ndarray] = []
         """The picked segment (h, w) bool of each frame."""
+        self.touched = False
+        """Whether the fingertip has reached the block in this push: from then on the block moves
+        with it (the push primitive only advances), so states away from it are implausible."""
+        self.recoveries: list[int] = []
+        """The frames whose candidates came from :attr:`TrackerConfig.recovery_window`."""
 
     # -- frames -------------------------------------------------------------------------
-    def add_image(self, image: np.ndarray) -> None:
+    def add_image(self, image: np.ndarray, fingertip: Fingertip | None = None) -> None:
         """Add a camera frame (H, W, 3) uint8: crop the patch, segment it, then :meth:`add_labels`."""
         if self.segmenter is None:
             raise ValueError("add_image needs a segmenter; give one or call add_labels")
         patch, _ = crop_patch(image, self.camera, self.centre, self.config.patch_size)
-        self.add_labels(self.segmenter.segment(patch))
+        self.add_labels(self.segmenter.segment(patch), fingertip)
 
-    def add_labels(self, labels: np.ndarray) -> None:
-        """Add a frame already segmented: instance labels (h, w) int of the patch, 0 background."""
-        observed = self.pick_segment(labels)
-        cands = self.candidates(self._estimate)
+    def add_labels(self, labels: np.ndarray, fingertip: Fingertip | None = None) -> None:
+        """Add a frame already segmented: instance labels (h, w) int of the patch, 0 background.
+        ``fingertip``: where the robot's fingertip is at this frame (its own pose), which rules
+        out states that penetrate it or that it has pushed but lie away from it."""
+        cands = self.candidates(self._estimate, fingertip)
+        anchor = self._estimate
+        if self.recoveries and self.recoveries[-1] == len(self.viterbi.candidates):
+            # found again: pick the segment where the block can be, not where the track was
+            anchor = cands[int(np.argmin(np.linalg.norm(cands[:, :2] - anchor[:2], axis=1)))]
+        observed = self.pick_segment(labels, anchor)
         scores = self.template.score(observed, cands)
         cands, scores = keep_best(cands, scores, self.config.hmm.n_best)
         self.viterbi.add(cands, scores)
         self.observed.append(observed)
         self._estimate = self.viterbi.best
 
-    def pick_segment(self, labels: np.ndarray) -> np.ndarray:
+    def pick_segment(self, labels: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
         """The pushed block's segment (h, w) bool: the union of the segments lying mostly inside its
-        silhouette predicted at the last estimate (else the segment overlapping it most)."""
-        predicted = self.template.mask(self._estimate).astype(np.uint8)
+        silhouette predicted at ``state`` (3,) (default the last estimate), else the segment
+        overlapping it most."""
+        predicted = self.template.mask(self._estimate if state is None else state).astype(np.uint8)
         if self.config.pick_dilate:
             k = 2 * self.config.pick_dilate + 1
             predicted = np.asarray(cv2.dilate(predicted, np.ones((k, k), np.uint8)), dtype=np.uint8)
@@ -141,13 +175,43 @@ class PushTracker:
             chosen = np.array([int(np.argmax(inter))])
         return np.isin(labels, chosen)
 
-    def candidates(self, centre: np.ndarray) -> np.ndarray:
-        """Plausible grid states (n, 3) in the search window around ``centre`` (3,); never empty
-        (with none plausible, the least penetrating one)."""
-        cands = grid_window(centre, self.config.window, self.config.hmm)
+    def candidates(self, centre: np.ndarray, fingertip: Fingertip | None = None) -> np.ndarray:
+        """Plausible grid states (n, 3) in the search window around ``centre`` (3,), the last
+        estimate: none penetrates a layer neighbour or the fingertip, and, once the fingertip has
+        reached the block (advanced into it at its last estimate; :attr:`touched`), none lies
+        further than ``finger_slack`` from it.
+        With none in :attr:`TrackerConfig.window`, those of the recovery window (the frame is
+        counted in :attr:`recoveries`); never empty (with none at all, the least implausible)."""
+        finger = None
+        if fingertip is not None and self.config.use_fingertip:
+            position, radius = fingertip
+            local = self.slot.to_layer(np.asarray(position, dtype=float), self.slot.yaw)[:2]
+            self.touched = self.touched or self._finger_gap(centre[None], local, radius)[0] < 0.0
+            finger = (local, radius, self.touched)
+        for recovering, half in enumerate((self.config.window, self.config.recovery_window)):
+            cands = grid_window(centre, half, self.config.hmm)
+            excess = self._implausibility(cands, finger)
+            ok = excess <= 0.0
+            if ok.any():
+                if recovering:
+                    self.recoveries.append(len(self.viterbi.candidates))
+                return cands[ok]
+        return cands[[int(np.argmin(excess))]]
+
+    def _finger_gap(self, states: np.ndarray, local: np.ndarray, radius: float) -> np.ndarray:
+        return finger_gap(states, self.slot.dims.length, self.slot.dims.width, local, radius)
+
+    def _implausibility(self, cands: np.ndarray, finger: tuple[np.ndarray, float, bool] | None) -> np.ndarray:
+        """How far (metres, (n,)) each state is beyond the plausible; <= 0 where plausible."""
         depth = penetration(cands, self.slot.dims.length, self.slot.dims.width, self.neighbours)
-        ok = depth <= self.config.penetration_tolerance
-        return cands[ok] if ok.any() else cands[[int(np.argmin(depth))]]
+        excess = depth - self.config.penetration_tolerance
+        if finger is not None:
+            local, radius, pushed = finger
+            gap = self._finger_gap(cands, local, radius)
+            excess = np.maximum(excess, -gap - self.config.finger_tolerance)
+            if pushed:
+                excess = np.maximum(excess, gap - self.config.finger_slack)
+        return excess
 
     # -- results ------------------------------------------------------------------------
     def states(self) -> np.ndarray:

@@ -32,7 +32,7 @@ import numpy as np
 from jenga_core.perception.camera import Camera, crop_patch
 from jenga_core.perception.layout import Slot, nominal_slots
 from jenga_core.perception.segment import Segmenter
-from jenga_core.perception.tracker import PushTracker, TrackerConfig
+from jenga_core.perception.tracker import Fingertip, PushTracker, TrackerConfig
 from jenga_core.primitives.push import PushFrame
 from jenga_core.sim.blocks import BlockId, TowerSpec
 
@@ -113,27 +113,29 @@ class BlockEstimator:
             block, np.array([centre[0], centre[1], slot.position[2]]), self.frame.yaw + float(q[3]), slot.dims
         )
 
-    def see_image(self, image: np.ndarray) -> np.ndarray:
-        """Add a camera frame (H, W, 3) uint8 RGB: crop, segment, track; the block's ``q`` (4,)."""
+    def see_image(self, image: np.ndarray, fingertip: Fingertip | None = None) -> np.ndarray:
+        """Add a camera frame (H, W, 3) uint8 RGB: crop, segment, track; the block's ``q`` (4,).
+        ``fingertip``: the robot's fingertip at the frame (centre (3,) world, metres; radius),
+        which the tracker holds the block against (:meth:`PushTracker.candidates`)."""
         if self.segmenter is None:
             raise ValueError("BlockEstimator.see_image needs a segmenter; give one or use see_segmentation")
         tracker = self._tracker()
         patch, _ = crop_patch(image, self.camera, tracker.centre, tracker.config.patch_size)
-        return self.see_labels(self.segmenter.segment(patch))
+        return self.see_labels(self.segmenter.segment(patch), fingertip)
 
-    def see_segmentation(self, segmentation: np.ndarray) -> np.ndarray:
+    def see_segmentation(self, segmentation: np.ndarray, fingertip: Fingertip | None = None) -> np.ndarray:
         """Add an exact instance segmentation of a camera frame, (H, W) int, each pixel's block index
         (``BlockId.index``) or -1 for anything else; the block's ``q`` (4,)."""
         tracker = self._tracker()
         labels, _ = crop_patch(np.asarray(segmentation) + 1, self.camera, tracker.centre, tracker.config.patch_size)
-        return self.see_labels(labels)
+        return self.see_labels(labels, fingertip)
 
-    def see_labels(self, labels: np.ndarray) -> np.ndarray:
+    def see_labels(self, labels: np.ndarray, fingertip: Fingertip | None = None) -> np.ndarray:
         """Add a segmented patch, instance labels (280, 280) int, 0 background; the block's ``q`` (4,)."""
         tracker, frame = self._tracker(), self.frame
         assert frame is not None  # set with the tracker
         self.last_labels = labels
-        tracker.add_labels(labels)
+        tracker.add_labels(labels, fingertip)
         state = tracker.states()[-1]
         centres, yaws = tracker.slot.to_world(state)
         local = frame.to_frame(centres[0])

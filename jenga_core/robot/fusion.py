@@ -14,7 +14,10 @@ for every concept, so it carries no evidence.
 - **force only**: ``q`` and ``p`` uninformative; the force speaks.
 - **both**: every channel at its measured noise.
 
-The robot's own pose ``J`` (proprioception) stays in all three. The observed state is still the
+The camera's ``q`` is tracked from the images alone here (``TrackerConfig.use_fingertip`` off):
+robot games hold the tracked block against the fingertip, which mixes the robot's own pose into
+"vision" and would blur the comparison of the senses. The robot's own pose ``J`` (proprioception)
+stays in all three as a state field. The observed state is still the
 model's input in every variant (the dynamics model predicts from the full observed state); only
 the evidence is removed.
 """
@@ -34,6 +37,7 @@ from jenga_core.inference.belief import InferenceConfig, PushBuffer
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.perception.segment import Segmenter
+from jenga_core.perception.tracker import TrackerConfig
 from jenga_core.primitives.push import ConstantPush
 from jenga_core.primitives.records import STATE_FIELDS
 from jenga_core.robot.perceived import (
@@ -130,8 +134,10 @@ def observe_example_pushes(
     probe: ProbeConfig | None = None,
 ) -> dict[str, ObservedPush]:
     """The stuck and the easy push of ``example_pushes(seed)``, pushed again on the same settled tower
-    (restored before each) with a :class:`PerceivedState` seeing them: ``{"stuck": ..., "easy": ...}``."""
+    (restored before each) with a :class:`PerceivedState` seeing them: ``{"stuck": ..., "easy": ...}``.
+    ``perceived`` defaults to tracking from the camera alone (see the module docstring)."""
     probe = probe or ProbeConfig()
+    perceived = perceived or PerceivedConfig(tracker=TrackerConfig(use_fingertip=False))
     records = example_pushes(seed, probe)
     sim = TowerSim(TowerSpec.sample(seed, probe.tower), probe.physics, settle_time=probe.settle_time)
     rest = sim.snapshot()

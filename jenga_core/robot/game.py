@@ -724,12 +724,13 @@ class RobotPlayer:
         reading = self.robot.observe(image=need_image)
         self.time = reading.time
         truth = self.source.truth(segmentation=self.segmenter is None) if self.source is not None else None
+        fingertip = (reading.finger_position, self.calibration.finger_radius)
         if self.segmenter is not None:
             assert reading.image is not None
-            q = self.estimator.see_image(reading.image)
+            q = self.estimator.see_image(reading.image, fingertip)
         else:
             assert truth is not None and truth.segmentation is not None
-            q = self.estimator.see_segmentation(truth.segmentation)
+            q = self.estimator.see_segmentation(truth.segmentation, fingertip)
         if seen is not None:
             seen(reading, self.estimator)
         s = np.empty(STATE_DIM)
@@ -739,7 +740,6 @@ class RobotPlayer:
         s[_P] = 0.0
         if self.perturbation is not None:
             assert reading.image is not None
-            fingertip = (reading.finger_position, self.calibration.finger_radius)
             s[_P] = self.perturbation.estimate(reading.image, exclude=block, fingertip=fingertip).p
         exact = None
         if truth is not None and self.watch is not None:

@@ -56,7 +56,7 @@ from jenga_core.inference.exact import ExactInference
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.perception.camera import Camera
 from jenga_core.perception.segment import Segmenter
-from jenga_core.perception.tracker import PushTracker, TrackerConfig
+from jenga_core.perception.tracker import Fingertip, PushTracker, TrackerConfig
 from jenga_core.primitives.push import ConstantPush, PushConfig, PushFrame, PushObservation, PushPolicy, push
 from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, PushEnd, PushRecord
 from jenga_core.robot.emulated import render_rgb, render_segmentation
@@ -157,6 +157,7 @@ class PerceivedState:
         self._block: BlockId | None = None
         self._p_std = 0.0
         self._finger_sd = self.config.noise.finger_sd
+        self._finger_radius = 0.0
 
     @property
     def tracker(self) -> PushTracker | None:
@@ -179,6 +180,7 @@ class PerceivedState:
         camera = Camera.from_sim(sim, self.config.camera, self.config.width, self.config.height)
         self.estimator = BlockEstimator(camera, sim.spec, self.segmenter, self.config.tracker)
         self._p_std = self.config.noise.position_sd / np.sqrt(max(sim.n_blocks - 1, 1))
+        self._finger_radius = sim.finger.radius
         self.force.reset()
 
     def close(self) -> None:
@@ -224,25 +226,29 @@ class PerceivedState:
     # -- estimating --------------------------------------------------------------------
     def _estimate(self, step: int, truth: np.ndarray, t: float) -> np.ndarray:
         truth = np.asarray(truth, dtype=float).reshape(STATE_DIM)
-        t0 = time.perf_counter()
-        q = self._see()
-        seconds = time.perf_counter() - t0
         est = np.empty(STATE_DIM)
-        est[_Q] = q
         est[_F] = self.force.read(truth[_F], t)
         est[_P] = truth[_P] + self.rng.normal(0.0, self._p_std)
         est[_J] = truth[_J] + self.rng.normal(0.0, self._finger_sd, 2)
+        # the tracker holds the block against the fingertip where the robot measures it (J, not
+        # the live simulation: after a push's last sample the probe has already retracted)
+        frame = self._estimator().frame
+        assert frame is not None  # begin_push set it
+        fingertip = (frame.to_world(np.array([est[_J][0], est[_J][1], 0.0])), self._finger_radius)
+        t0 = time.perf_counter()
+        est[_Q] = self._see(fingertip)
+        seconds = time.perf_counter() - t0
         assert self._block is not None
         self.samples.append(PerceivedSample(self._block, step, truth, est, seconds))
         return est
 
-    def _see(self) -> np.ndarray:
+    def _see(self, fingertip: Fingertip) -> np.ndarray:
         """Render, segment and track: the block's ``(q_x, q_y, q_z, q_theta)`` (4,) in the push frame."""
         sim, renderer, estimator = self._attached(), self._renderer, self._estimator()
         assert renderer is not None  # _attached checked it
         if self.segmenter is None:
-            return estimator.see_segmentation(render_segmentation(renderer, sim, self.config.camera))
-        return estimator.see_image(render_rgb(renderer, sim, self.config.camera))
+            return estimator.see_segmentation(render_segmentation(renderer, sim, self.config.camera), fingertip)
+        return estimator.see_image(render_rgb(renderer, sim, self.config.camera), fingertip)
 
     def _attached(self) -> TowerSim:
         if self._sim is None or self._renderer is None:

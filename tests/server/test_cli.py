@@ -139,14 +139,17 @@ def test_bench_store_prints_its_figures(tmp_path: Path) -> None:
 
 
 def test_bench_perception_prints_pose_errors_per_segmenter(tmp_path: Path) -> None:
-    proc = run_jenga(["bench", "perception", "--pushes", "1", "--steps", "8", "--json"], tmp_path)
+    proc = run_jenga(["bench", "perception", "--pushes", "1", "--steps", "8", "--offsets", "0,4", "--json"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     doc = one_json_object(proc.stdout)
-    assert doc["pushes"] == 1 and doc["frames"] == 8
+    assert doc["pushes"] == 2 and doc["frames"] == 16 and doc["offsets_mm"] == [0.0, 4.0]  # one block, twice
     figures = doc["figures"]
     assert isinstance(figures, dict) and set(figures) == {"ground truth", "classical", "segnet"}
     exact = figures["ground truth"]
     assert exact["push_iou"] == 1.0 and exact["all_mm"] < 2.0  # exact masks: the tracker alone
+    assert exact["lost_pushes"] == 0 and exact["worst_end_mm"] < 5.0 and exact["camera_only_all_mm"] < 2.0
+    bad = run_jenga(["bench", "perception", "--offsets", "0,x"], tmp_path)
+    assert bad.returncode == 2 and "--offsets" in bad.stderr
     assert 0.0 < figures["classical"]["push_iou"] < 1.0 and figures["classical"]["ms_per_frame"] > 0
     assert figures["segnet"]["push_iou"] > figures["classical"]["push_iou"]  # the shipped weights earn their place
 
