@@ -119,6 +119,7 @@ class PushTracker:
             for other in _layer_neighbours(slots, self.slot, gone)
         ]
         self._estimate = np.zeros(3) if start is None else np.asarray(start, dtype=float)
+        self._start = self._estimate.copy()
         self.viterbi = ForwardViterbi(self.config.hmm)
         self.observed: list[np.ndarray] = []
         """The picked segment (h, w) bool of each frame."""
@@ -178,15 +179,19 @@ class PushTracker:
     def candidates(self, centre: np.ndarray, fingertip: Fingertip | None = None) -> np.ndarray:
         """Plausible grid states (n, 3) in the search window around ``centre`` (3,), the last
         estimate: none penetrates a layer neighbour or the fingertip, and, once the fingertip has
-        reached the block (advanced into it at its last estimate; :attr:`touched`), none lies
-        further than ``finger_slack`` from it.
+        reached the block (advanced into it at its start and at its last estimate; :attr:`touched`),
+        none lies further than ``finger_slack`` from it.
         With none in :attr:`TrackerConfig.window`, those of the recovery window (the frame is
         counted in :attr:`recoveries`); never empty (with none at all, the least implausible)."""
         finger = None
         if fingertip is not None and self.config.use_fingertip:
             position, radius = fingertip
             local = self.slot.to_layer(np.asarray(position, dtype=float), self.slot.yaw)[:2]
-            self.touched = self.touched or self._finger_gap(centre[None], local, radius)[0] < 0.0
+            if not self.touched:
+                # reached: the fingertip is inside the block both where it rested and where it was
+                # last seen (either alone is fooled by a start or a track that is off)
+                gaps = self._finger_gap(np.stack([self._start, centre]), local, radius)
+                self.touched = bool(np.all(gaps < 0.0))
             finger = (local, radius, self.touched)
         for recovering, half in enumerate((self.config.window, self.config.recovery_window)):
             cands = grid_window(centre, half, self.config.hmm)

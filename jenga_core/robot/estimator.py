@@ -86,15 +86,18 @@ class BlockEstimator:
         return PushFrame(np.array([slot.position[0], slot.position[1], 0.0]), slot.yaw)
 
     def begin_push(self, block: BlockId, frame: PushFrame) -> None:
-        """A push of ``block`` in push frame ``frame`` begins: a fresh tracker from the block's slot."""
+        """A push of ``block`` in push frame ``frame`` begins: a fresh tracker from where the block
+        is taken to be (its slot, or where an earlier push left it: :meth:`moved`)."""
         self.block = block
         self.frame = frame
+        slot, known = self.slots[block.index], self.known[block.index]
         self.tracker = PushTracker(
             self.camera,
-            [*self.known[: block.index], self.slots[block.index], *self.known[block.index + 1 :]],
+            [*self.known[: block.index], slot, *self.known[block.index + 1 :]],
             block,
             self.segmenter,
             config=self.tracker_config,
+            start=slot.to_layer(known.position, known.yaw),
             absent=self.absent,
         )
 
