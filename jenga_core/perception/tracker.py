@@ -43,9 +43,9 @@ class TrackerConfig:
     and the fingertip's measured pose. Beyond it a state penetrates the fingertip."""
     finger_slack: float = 0.002
     """How far (metres) a block the fingertip has reached may lie from it. Only the fingertip moves
-    a block: when it has advanced into the block's last estimate, the block went with it, so states
-    further than this from the fingertip are implausible (the segment alone let merged segments
-    pull the track ahead of the fingertip by 10-20 mm, never to come back)."""
+    a block: once it has advanced into the block (where it rested and where it was last seen), the
+    block goes with it, so states further than this from the fingertip are implausible (the segment
+    alone let merged segments pull the track ahead of the fingertip by 10-20 mm, never to come back)."""
     recovery_window: tuple[int, int, int] = (8, 3, 3)
     """Search half-widths (cells) used when :attr:`window` holds no plausible state: the track is
     lost (it lags or leads the fingertip), and is found again within +-16 mm, +-6 mm, +-9 degrees."""
