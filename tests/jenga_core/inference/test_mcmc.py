@@ -13,7 +13,11 @@ from jenga_core.inference.exact import ExactInference
 from jenga_core.inference.mcmc import MCMCConfig, MCMCInference, rao_blackwell
 from tests.jenga_core.inference.toy_model import ToyConceptModel, simulate_push, start_state
 
-SMALL = MCMCConfig(chains=2, draws=400, tune=200, cores=1, seed=3)
+SMALL = MCMCConfig(chains=2, draws=1000, tune=300, cores=1, seed=3)
+"""Enough draws that the Monte Carlo error stays well under the 0.05 agreement bound. With 400
+draws, PyMC 5.28.5's NUTS reached a total variation to the exact posterior of 0.049 to 0.055 at
+seeds 3 to 5 (0.055 at seed 3 failed CI; the release before passed there); with 1,000 draws, at
+most 0.026 at seeds 3 and 4."""
 NB, NM, EM, HM = Concept.NO_BLOCK, Concept.NO_MOVE, Concept.EASY_MOVE, Concept.HARD_MOVE
 
 
