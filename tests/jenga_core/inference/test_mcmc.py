@@ -15,9 +15,9 @@ from tests.jenga_core.inference.toy_model import ToyConceptModel, simulate_push,
 
 SMALL = MCMCConfig(chains=2, draws=1000, tune=300, cores=1, seed=3)
 """Enough draws that the Monte Carlo error stays well under the 0.05 agreement bound. With 400
-draws, PyMC 5.28.5's NUTS reached a total variation to the exact posterior of 0.049 to 0.055 at
-seeds 3 to 5 (0.055 at seed 3 failed CI; the release before passed there); with 1,000 draws, at
-most 0.026 at seeds 3 and 4."""
+draws, the largest total variation of PyMC 5.28.5's NUTS to the exact posterior was 0.055, 0.049
+and 0.027 at seeds 3, 4 and 5 (0.055 failed CI; the release before passed at seed 3); with 1,000
+draws, 0.025 and 0.026 at seeds 3 and 4."""
 NB, NM, EM, HM = Concept.NO_BLOCK, Concept.NO_MOVE, Concept.EASY_MOVE, Concept.HARD_MOVE
 
 
