@@ -117,6 +117,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     _prepare_gl()
     from jenga_core.control.hma import HMAConfig
     from jenga_core.experiments.play import PLAY_SEED, Games, PlayRequest
+    from jenga_core.game.oracle import ORACLE
     from jenga_core.store.schema import SessionKind
     from jenga_core.store.store import StoreError
     from server.robot_play import robot_play_fields
@@ -124,7 +125,12 @@ def cmd_play(args: argparse.Namespace) -> int:
     if args.seed is None:
         args.seed = PLAY_SEED
     store = open_store()
-    folder = resolve_model(store, args.model)
+    oracle = args.model == ORACLE
+    if oracle and (args.robot or args.noise):
+        raise SystemExit(
+            "jenga: the oracle reads the simulation's truth: it plays simulated towers only, without --noise"
+        )
+    folder = None if oracle else resolve_model(store, args.model)
     defaults = HMAConfig()
     hma = replace(
         defaults,
@@ -143,6 +149,8 @@ def cmd_play(args: argparse.Namespace) -> int:
             workers=args.workers,
             model_run=int(args.model) if args.model.isdigit() else None,
             controller=hma,
+            oracle=oracle,
+            oracle_ceiling=args.oracle,
             **(robot_play_fields(get_settings(), args.robot) if args.robot else {}),
         )
         games = Games(store, request)
@@ -150,13 +158,14 @@ def cmd_play(args: argparse.Namespace) -> int:
         run_id = games.open(code_version=code_version(), session=kind)  # a bad model records nothing
     except (ValueError, StoreError) as exc:
         raise SystemExit(f"jenga: {exc}") from exc
-    print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {folder}", file=sys.stderr)
+    player = "the oracle (perfect knowledge of the simulated tower)" if oracle else folder
+    print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {player}", file=sys.stderr)
     monitor = BarMonitor("playing")
     try:
         results = games.run(monitor)
     finally:
         monitor.close()
-    return _report_games(run_id, folder, request.params()["tower_seeds"], results, args.json)
+    return _report_games(run_id, folder or ORACLE, request.params()["tower_seeds"], results, args.json)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -205,7 +214,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _report_games(run_id: int, folder: Path, seeds: list[int], results: list[Any], as_json: bool) -> int:
+def _report_games(run_id: int, folder: Path | str, seeds: list[int], results: list[Any], as_json: bool) -> int:
     from jenga_core.experiments.play import games_summary
     from jenga_core.game.play import table1_counts
 
@@ -220,9 +229,20 @@ def _report_games(run_id: int, folder: Path, seeds: list[int], results: list[Any
     print(f"run {run_id}: {len(games)} game(s) with {folder}")
     for g, e in results:
         ceiling = "unknown" if e is None else e
-        print(f"  tower {g.tower_seed}: {g.score} consecutive extractions (max {ceiling}), {g.termination.value}")
+        oracle = "" if g.oracle_max is None else f", oracle {g.oracle_max}"
+        print(
+            f"  tower {g.tower_seed}: {g.score} consecutive extractions (max {ceiling}{oracle}), {g.termination.value}"
+        )
     ceiling_mean = "unknown" if exp_mean is None else f"{exp_mean:.1f}"
     print(f"  mean {mean:.2f}, 95% interval [{lo:.2f}, {hi:.2f}]; expected maximum {ceiling_mean}")
+    if doc["fraction_of_max"] is not None:
+        print(f"  {100 * doc['fraction_of_max']:.1f}% of the expected maximum", end="")
+        if doc["fraction_of_oracle"] is not None:
+            print(
+                f", {100 * doc['fraction_of_oracle']:.1f}% of the oracle's score ({doc['oracle_max_mean']:.1f})", end=""
+            )
+        print()
+    print(f"  {doc['clean_endings']} of {len(games)} games ended without a drop or a topple")
     print(_table1_text(table))
     return 0
 
@@ -575,7 +595,11 @@ def add_commands(sub: Any) -> None:
 
 def _add_play(sub: Any) -> None:
     p = sub.add_parser("play", help="play games on unseen towers with a trained HMA model; recorded")
-    p.add_argument("--model", required=True, help="training run id, a model folder, or 'shipped'")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="training run id, a model folder, 'shipped', or 'oracle' (perfect knowledge of the simulated tower)",
+    )
     p.add_argument("--towers", type=_positive_int, default=1)
     p.add_argument("--seed", type=int, default=None, help="seed of the test towers (default 1000)")
     p.add_argument("--workers", type=_positive_int, default=1)
@@ -599,6 +623,11 @@ def _add_play(sub: Any) -> None:
     p.add_argument("--retract-steps", type=_positive_int, default=None, help="...for this many steps in a row")
     p.add_argument(
         "--no-expected-max", dest="expected_max", action="store_false", help="skip probing each tower's movable blocks"
+    )
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="also let the oracle play each tower: its score is the ceiling beside the static expected maximum",
     )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_play)

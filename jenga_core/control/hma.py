@@ -13,8 +13,17 @@ belief, and plans with :func:`jenga_core.control.mpc.plan` from the belief's sta
 - the cost adds
   ``no_move_weight`` times the predicted P(no move) after each rollout step, summed over the
   horizon: actions that make the block look stuck are penalised;
-- it retracts (``v = 1``) once P(no move) has been above ``retract_threshold`` for
-  ``retract_consecutive`` consecutive steps, counted only after ``min_steps`` transitions.
+- the perturbation term: ``p_weight`` on the predicted tower perturbation ``p``. The paper's main
+  text gives the MPC a cost on perturbing the tower; its supplement says the HMA controller drops
+  it. The default keeps it (0.3, the main text's P, see :attr:`HMAConfig.p_weight`); 0 is the
+  supplement's controller;
+- retraction (``v = 1``) is decided in contact: beliefs formed before the fingertip has reached
+  the block (its travel past the standoff, :attr:`HMAConfig.contact_travel`) do not count, since
+  a block the fingertip has not touched looks stuck to every concept. With ``retraction="belief"``
+  it retracts once P(no move) has been above ``retract_threshold`` for ``retract_consecutive``
+  consecutive steps in contact, counted only after ``min_steps`` transitions; with
+  ``retraction="mpc"`` the rollouts choose ``v``: it retracts when holding still over the horizon
+  (the present state's cost, no motion, no no-move cost) is cheaper than the best push.
 
 Observation noise: by default (``noise_rng=None``) the controller sees the states exactly, as
 the paper's simulated robot did. Given a generator it adds Gaussian noise with
@@ -29,15 +38,15 @@ the state after the push's last sample (``end_push``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
 from jenga_core.concepts.concept import Concept
-from jenga_core.control.mpc import MPCConfig, Plan, plan
+from jenga_core.control.mpc import MPCConfig, Plan, hold_cost, plan
 from jenga_core.inference.belief import Belief, ConceptInference, PushBuffer
 from jenga_core.models.protocol import DynamicsModel
-from jenga_core.primitives.push import PushObservation, PushPolicy
+from jenga_core.primitives.push import PushConfig, PushObservation, PushPolicy
 from jenga_core.primitives.records import PushRecord
 from jenga_core.sim.blocks import BlockId
 
@@ -64,10 +73,22 @@ class StateObserver(Protocol):
 
 @dataclass(frozen=True)
 class HMAConfig:
-    """The HMA controller: its MPC (whose ``p_weight`` it ignores), the no-move cost and the
-    retraction rule."""
+    """The HMA controller: its MPC (whose ``p_weight`` it replaces by its own), the no-move cost,
+    the perturbation cost and the retraction rule."""
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    p_weight: float = 0.3
+    """P on the predicted tower perturbation (the MPC's cost units). 0.3 is the main text's cost
+    on perturbing the tower; the supplement's HMA controller drops the term (0). The default
+    keeps it: the game loses most of its points to pushes that drag the tower, and the main text
+    names tower perturbation as what the controller must avoid."""
+    retraction: Literal["belief", "mpc"] = "belief"
+    """How the controller decides to retract: on the belief in "no move" (``retract_threshold``
+    for ``retract_consecutive`` steps), or by the MPC's rollouts (holding still against pushing
+    on); either only in contact."""
+    contact_travel: float = PushConfig().standoff + PushConfig().step_length
+    """Fingertip travel (m) from the pre-contact pose before which no retraction is decided: the
+    standoff, and one step in contact."""
     no_move_weight: float = 3.0
     """Cost per unit of predicted P(no move) per look-ahead step (cost units of the MPC)."""
     min_belief: float = 0.02
@@ -87,6 +108,12 @@ class HMAConfig:
             raise ValueError(f"HMAConfig.retract_threshold must be in (0, 1), got {self.retract_threshold}")
         if self.retract_consecutive < 1:
             raise ValueError("HMAConfig.retract_consecutive must be >= 1")
+        if not (np.isfinite(self.p_weight) and self.p_weight >= 0):
+            raise ValueError(f"HMAConfig.p_weight must be >= 0, got {self.p_weight}")
+        if self.retraction not in ("belief", "mpc"):
+            raise ValueError(f"HMAConfig.retraction must be 'belief' or 'mpc', got {self.retraction!r}")
+        if not (np.isfinite(self.contact_travel) and self.contact_travel >= 0):
+            raise ValueError(f"HMAConfig.contact_travel must be >= 0 m, got {self.contact_travel}")
 
 
 class HMAController:
@@ -150,13 +177,11 @@ class HMAController:
         belief = self.inference.posterior(self._buffer)
         self.beliefs.append(belief)
         cfg = self.config
-        if len(self._buffer) >= cfg.min_steps and belief.prob(Concept.NO_MOVE) > cfg.retract_threshold:
-            self._above += 1
-        else:
-            self._above = 0
-        if self._above >= cfg.retract_consecutive:
-            self.retracted = True
-            return np.array([self._previous[0], self._previous[1], 1.0])
+        touching = obs.travel >= cfg.contact_travel - 1e-9
+        sure = len(self._buffer) >= cfg.min_steps and belief.prob(Concept.NO_MOVE) > cfg.retract_threshold
+        self._above = self._above + 1 if touching and sure else 0
+        if cfg.retraction == "belief" and self._above >= cfg.retract_consecutive:
+            return self._retract()
         p = plan(
             self.model,
             belief.state_mean,
@@ -166,13 +191,24 @@ class HMAController:
             probs=belief.probs,
             observation_var=self._obs_var,
             no_move_weight=cfg.no_move_weight,
-            p_weight=0.0,
+            p_weight=cfg.p_weight,
             min_prob=cfg.min_belief,
         )
+        if (
+            cfg.retraction == "mpc"
+            and touching
+            and len(self._buffer) >= cfg.min_steps
+            and hold_cost(belief.state_mean, cfg.mpc, cfg.p_weight) < p.cost
+        ):
+            return self._retract()
         self.plans.append(p)
         self._previous = p.action[:2].copy()
         self._last_action = p.action.copy()
         return p.action
+
+    def _retract(self) -> np.ndarray:
+        self.retracted = True
+        return np.array([self._previous[0], self._previous[1], 1.0])
 
     # -- beliefs -----------------------------------------------------------------------
     def belief_trace(self) -> np.ndarray:

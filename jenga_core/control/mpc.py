@@ -264,6 +264,15 @@ def sequence_costs(
     return np.asarray(cost.sum(axis=1))
 
 
+def hold_cost(state: np.ndarray, config: MPCConfig, p_weight: float) -> float:
+    """The cost of holding still over the horizon from ``state`` (9,): the state's quadratic cost
+    once a step, with no change of action and no no-move cost (a retraction, which ends the
+    push where it is, scored as :func:`plan` scores a push)."""
+    states = np.broadcast_to(np.asarray(state, dtype=float).reshape(1, 1, STATE_DIM), (1, config.horizon, STATE_DIM))
+    still = np.zeros((1, config.horizon, 2))
+    return float(sequence_costs(states, still, np.zeros(2), config, p_weight)[0])
+
+
 def plan(
     model: DynamicsModel,
     state: np.ndarray,

@@ -27,7 +27,9 @@ from jenga_core.control.hma import HMAConfig, HMAController, StateObserver
 from jenga_core.experiments.monitor import Monitor, PushCounter, QuietMonitor, StepInfo, check_stop, run_in_order
 from jenga_core.game.exploration import tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
-from jenga_core.game.play import GameRecord, PlayConfig, play_game, table1_counts
+from jenga_core.game.oracle import ORACLE, OracleController
+from jenga_core.game.play import GameController, GameRecord, PlayConfig, play_game, table1_counts
+from jenga_core.game.termination import Termination
 from jenga_core.inference.belief import ConceptInference, InferenceConfig
 from jenga_core.inference.exact import ExactInference, FilteredInference
 from jenga_core.models.hma import HMAModel
@@ -96,7 +98,7 @@ class PlayRequest:
     ceiling); ``workers``: games side by side.
     """
 
-    model_dir: Path
+    model_dir: Path | None
     towers: int = 1
     seed: int = PLAY_SEED
     max_pushes: int | None = None
@@ -113,6 +115,12 @@ class PlayRequest:
     driver: str | None = None
     robot_game: RobotGameConfig = field(default_factory=RobotGameConfig)
     """How games through a driver move (``motions_per_sample``, transfers) and sense."""
+    oracle: bool = False
+    """The games are played by the oracle (:mod:`jenga_core.game.oracle`: perfect knowledge of the
+    simulated tower) instead of an HMA model (``model_dir`` None)."""
+    oracle_ceiling: bool = False
+    """Also let the oracle play each tower (not recorded): its score is each game's
+    ``oracle_max``, the ceiling beside the static expected maximum."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.towers <= 1000:
@@ -123,6 +131,12 @@ class PlayRequest:
             raise ValueError(f"max_pushes must be at least 1, got {self.max_pushes}")
         if self.inference not in ("window", "hmm"):
             raise ValueError(f"inference must be 'window' or 'hmm', got {self.inference!r}")
+        if self.oracle and self.model_dir is not None:
+            raise ValueError("the oracle plays without a model: give model_dir None")
+        if not self.oracle and self.model_dir is None:
+            raise ValueError("a model folder is needed (model_dir), unless the oracle plays")
+        if self.oracle and (self.noise or self.sees):
+            raise ValueError("the oracle reads the simulation's truth: it plays simulated towers only, without noise")
         if sum((self.noise, self.perception, self.driver is not None)) > 1:
             raise ValueError("noise, perception and a driver exclude each other: the controller sees one of them")
         if self.driver is not None and not self.driver.strip():
@@ -168,7 +182,8 @@ class PlayRequest:
     def params(self) -> dict[str, Any]:
         return {
             "command": "play",
-            "model": str(self.model_dir),
+            "model": ORACLE if self.oracle else str(self.model_dir),
+            "oracle_ceiling": self.oracle_ceiling,
             "model_run": self.model_run,
             "towers": self.towers,
             "tower_seeds": tower_seeds(self.seed, self.towers),
@@ -378,10 +393,11 @@ class Games:
         self._driver: type[Robot] | None = None
 
     def open(self, code_version: str = "unknown", session: SessionKind = SessionKind.SIM) -> int:
-        try:
-            self.model = HMAModel.load(self.request.model_dir)
-        except (OSError, ValueError, KeyError) as exc:
-            raise StoreError(f"cannot load the model in {self.request.model_dir}: {exc}") from exc
+        if self.request.model_dir is not None:
+            try:
+                self.model = HMAModel.load(self.request.model_dir)
+            except (OSError, ValueError, KeyError) as exc:
+                raise StoreError(f"cannot load the model in {self.request.model_dir}: {exc}") from exc
         if self.request.sees:
             try:
                 self._segmenter = segmenter_factory(self.request.segmenter, self.request.segmenter_weights)
@@ -398,7 +414,7 @@ class Games:
         return self.run_id
 
     def run(self, monitor: Monitor | None = None) -> list[tuple[GameRecord, int | None]]:
-        if self.run_id is None or self.model is None:
+        if self.run_id is None or (self.model is None and not self.request.oracle):
             raise RuntimeError("open the games before running them")
         mon = monitor or QuietMonitor()
         run_id, model, req = self.run_id, self.model, self.request
@@ -414,9 +430,18 @@ class Games:
                 return self._driver_game(tower_seed, mon, counter, samples)
             observer, keeping = self._observer(tower_seed)
             try:
-                controller = controller_for(
-                    model, tower_seed, req.noise, req.controller, req.inference, inference=inference, observer=observer
-                )
+                hma: HMAController | None = None
+                if model is not None:
+                    hma = controller_for(
+                        model,
+                        tower_seed,
+                        req.noise,
+                        req.controller,
+                        req.inference,
+                        inference=inference,
+                        observer=observer,
+                    )
+                controller: GameController = OracleController() if hma is None else hma
                 expected = self._expected_max(tower_seed)
                 recorder = _Recorder(self.store, run_id, names, mon, counter, observer=observer)
 
@@ -427,7 +452,7 @@ class Games:
 
                 def tap(obs: PushObservation, action: np.ndarray) -> None:
                     check_stop(mon)
-                    belief = controller.beliefs[-1].probs if controller.beliefs else None
+                    belief = hma.beliefs[-1].probs if hma is not None and hma.beliefs else None
                     state = obs.state
                     if observer is not None and observer.samples:
                         seen = observer.samples[-1]
@@ -443,11 +468,18 @@ class Games:
             finally:
                 if observer is not None:
                     observer.close()
-            return game, expected
+            return self._with_oracle(game), expected
 
         with self.store.closing(run_id):
             check_stop(mon)
             return run_in_order(one, tower_seeds(req.seed, req.towers), req.workers, mon)
+
+    def _with_oracle(self, game: GameRecord) -> GameRecord:
+        """``game`` with the oracle's score on its tower as ``oracle_max`` (``oracle_ceiling``)."""
+        if not self.request.oracle_ceiling:
+            return game
+        ceiling = play_game(game.tower_seed, OracleController(), self.request.config)
+        return replace(game, oracle_max=ceiling.score)
 
     def _expected_max(self, tower_seed: int) -> int | None:
         if not self.request.expected_max:
@@ -516,7 +548,8 @@ class Games:
                 rms = np.sqrt(np.mean(errors * errors, axis=0))
                 for key, value in zip(PERCEPTION_KEYS, rms, strict=True):
                     self.store.log_metric(run_id, key, float(value), push, StepKind.PUSH)
-        return game, expected
+        # a resettable driver's tower is a simulated one of the same seed: the oracle can play it
+        return (self._with_oracle(game) if expected is not None else game), expected
 
     def _show_estimate(
         self, estimator: BlockEstimator, keeping: _KeepingPatch, *, run_id: int, push: int, step: int, sample: int
@@ -590,6 +623,10 @@ def mean_ci95(values: list[float]) -> tuple[float, float, float]:
     return mean, mean - half, mean + half
 
 
+_DAMAGED = (Termination.BLOCK_DROPPED, Termination.TOWER_TOPPLED)
+"""Game endings that damaged the tower (the others: every block tried, the push budget spent)."""
+
+
 def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any]:
     """Scores of a game series: each game's score and ceiling, their mean with its 95%
     interval, the fraction of the ceiling reached, terminations and the paper's Table 1."""
@@ -597,6 +634,8 @@ def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any
     scores = [float(g.score) for g in games]
     mean, lo, hi = mean_ci95(scores)
     expected = [e for _, e in results if e is not None]
+    oracle = [g.oracle_max for g in games if g.oracle_max is not None]
+    with_oracle = [float(g.score) for g in games if g.oracle_max is not None]
     return {
         "tower_seeds": [g.tower_seed for g in games],
         "scores": scores,
@@ -605,6 +644,10 @@ def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any
         "score_ci95": [lo, hi],
         "expected_max_mean": sum(expected) / len(expected) if expected else None,
         "fraction_of_max": (sum(scores) / sum(expected)) if expected and sum(expected) else None,
+        "oracle_max": [g.oracle_max for g in games],
+        "oracle_max_mean": sum(oracle) / len(oracle) if oracle else None,
+        "fraction_of_oracle": (sum(with_oracle) / sum(oracle)) if oracle and sum(oracle) else None,
+        "clean_endings": sum(g.termination not in _DAMAGED for g in games),
         "terminations": [g.termination.value for g in games],
         "table1": asdict(table1_counts(games)),
         "wall_time": sum(g.wall_time for g in games),

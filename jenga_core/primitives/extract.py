@@ -17,6 +17,7 @@ import numpy as np
 
 from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord
 from jenga_core.sim.blocks import BlockId, Position
+from jenga_core.sim.settle import SettleConfig, settle
 from jenga_core.sim.tower import TowerSim
 
 
@@ -30,7 +31,8 @@ class ExtractConfig:
     The paper triggers at "3/4 of its length" out; a 45 mm push cannot bring a 75 mm block
     that far, so the trigger is 3/4 of the push's 45 mm travel (33.75 mm, rounded up)."""
     min_protrusion: float = 0.030
-    """Extract/place refuses a block whose far end sticks out of the tower's footprint by less."""
+    """Extract/place refuses a block whose far end sticks out of the tower's footprint by less
+    (measured along the block's slot: :func:`protrusion`)."""
     pull_speed: float = 0.5
     clearance: float = 0.006
     """How far beyond the tower footprint the block's near end is pulled before transfer."""
@@ -38,7 +40,12 @@ class ExtractConfig:
     """The block is brought this far above its slot, then lowered onto it."""
     lower_speed: float = 0.04
     settle_time: float = 0.06
-    """Time the tower is given after the gripper opens, before the result is judged."""
+    """Time the tower is given after the gripper opens, before the result is judged (without
+    ``settle``; and after a failed grasp)."""
+    settle: SettleConfig | None = None
+    """Judge the placement once the tower has settled (:func:`~jenga_core.sim.settle.settle`:
+    every block at rest, bounded in time) instead of ``settle_time`` after the gripper opens:
+    a tower still swaying then can still shed the block. None: after ``settle_time``."""
     max_grasp_slip: float = 0.005
     """The block is dropped if it lags the gripper by more than this (metres)."""
     max_placement_error: float = 0.008
@@ -100,14 +107,20 @@ def extract_place(
     layout: TopLayout,
     rng: np.random.Generator,
     config: ExtractConfig | None = None,
+    *,
+    slot: tuple[int, int] | None = None,
 ) -> ExtractionRecord:
     """Extract ``block`` (already pushed out along +its axis) and place it on top.
 
+    The top slot is ``slot`` when given (a free slot of ``layout``: a game draws it before the
+    extraction), else drawn from ``rng`` among the free slots once the block is out.
     On success ``layout`` records the slot and the block's reference pose moves to it.
     Returns how it went; the robot's gripper is parked again either way.
     """
     wall0 = time.perf_counter()
-    record = _extract_place(sim, block, layout, rng, config or ExtractConfig())
+    if slot is not None and slot not in layout.free_slots():
+        raise ValueError(f"slot {slot} is not a free top slot (free: {layout.free_slots()})")
+    record = _extract_place(sim, block, layout, rng, config or ExtractConfig(), chosen=slot)
     return replace(record, wall_time=time.perf_counter() - wall0)
 
 
@@ -117,6 +130,8 @@ def _extract_place(
     layout: TopLayout,
     rng: np.random.Generator,
     config: ExtractConfig,
+    *,
+    chosen: tuple[int, int] | None,
 ) -> ExtractionRecord:
     before = sim.tower_perturbation(exclude=block)
     pose = sim.block_pose(block)
@@ -157,7 +172,7 @@ def _extract_place(
                 return fail(ExtractionEnd.DROPPED)
 
     # Free-space transfer to just above a random free slot, turned to the slot's layer.
-    slot = free[int(rng.integers(len(free)))]
+    slot = chosen if chosen is not None else free[int(rng.integers(len(free)))]
     target = _slot_pose(sim, layout, slot, block)
     yaw = 0.0 if slot[0] % 2 == 0 else np.pi / 2
     above = target + np.array([0.0, 0.0, config.lower_height])
@@ -172,7 +187,10 @@ def _extract_place(
             sim.step()
         sim.data.eq_active[eq] = 0
         sim.data.mocap_pos[0] = sim.finger.park
-        sim.step_for(config.settle_time)
+        if config.settle is None:
+            sim.step_for(config.settle_time)
+    if config.settle is not None:
+        settle(sim, config.settle)
 
     settled = sim.data.xpos[sim.block_body(block)]
     error = float(np.linalg.norm(settled - target))
@@ -187,12 +205,22 @@ def _extract_place(
 
 
 def protrusion(sim: TowerSim, block: BlockId) -> float:
-    """How far (metres) the far end of ``block`` sticks out of the tower's footprint, along
-    its long axis (the direction pushes move it); negative while it is inside."""
-    pose = sim.block_pose(block)
-    axis = np.array([np.cos(pose.yaw), np.sin(pose.yaw), 0.0])
-    far_end = float(pose.position @ axis) + sim.spec.block(block).length / 2
-    return far_end - _footprint_half(sim)
+    """How far (metres) the far end of ``block`` sticks out of the tower's footprint, measured
+    along the block's slot: its centre's travel from its slot (its reference pose) along the
+    slot's long axis (the direction pushes move it), plus where its far end lay in the slot
+    against the footprint's edge. Negative while it is inside. A push turns a block as it
+    moves it: measured along the block's present axis instead, a block pushed 34 mm straight
+    out of a side slot could read under 30 mm (the side slot's offset projected on the
+    turned axis)."""
+    index = block.index
+    ref_quat = sim.ref_quat[index]
+    w, x, y, z = ref_quat
+    ref_yaw = float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+    axis = np.array([np.cos(ref_yaw), np.sin(ref_yaw), 0.0])
+    ref = sim.ref_pos[index]
+    travel = float((sim.block_pose(block).position - ref) @ axis)
+    far_end_at_rest = float(ref @ axis) + sim.spec.block(block).length / 2
+    return travel + far_end_at_rest - _footprint_half(sim)
 
 
 def _footprint_half(sim: TowerSim) -> float:

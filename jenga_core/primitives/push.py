@@ -17,9 +17,11 @@ from typing import Protocol
 
 import numpy as np
 
-from jenga_core.primitives.records import ACTION_DIM, PushEnd, PushRecord, Sample
+from jenga_core.primitives.records import ACTION_DIM, STATE_FIELDS, PushEnd, PushRecord, Sample
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import TowerSim
+
+_P = STATE_FIELDS.index("p")
 
 
 @dataclass(frozen=True)
@@ -46,10 +48,22 @@ class PushConfig:
     """Largest heading |phi| accepted, radians."""
     max_lateral_rate: float = 0.001
     """Largest change of contact location per step, metres."""
+    max_perturbation_rise: float | None = None
+    """End the push (``PushEnd.PERTURBATION``) once the tower's perturbation ``p`` (the state's
+    measured or estimated mean displacement of the other blocks) has risen this far, metres, above
+    its value when the push began: the rest of the tower is moving with the block, which is how
+    a loaded block drags the light top section before the force limit trips. Nothing touches the
+    tower before contact, so the rise counts only what the push did. None: no such stop (the
+    exploration policy's push, the movability probe)."""
     retract_distance: float = 0.003
     retract_time: float = 0.01
     force_check_every: int = 1
     """Physics steps between force-limit checks."""
+
+    def __post_init__(self) -> None:
+        rise = self.max_perturbation_rise
+        if rise is not None and not (np.isfinite(rise) and rise > 0):
+            raise ValueError(f"PushConfig.max_perturbation_rise must be > 0 m or None, got {rise}")
 
 
 @dataclass(frozen=True)
@@ -143,6 +157,14 @@ def pre_contact(sim: TowerSim, block: BlockId, w: float, config: PushConfig) -> 
     half = sim.spec.block(block).length / 2
     local = np.array([-(half + sim.finger.radius + config.standoff), w, pose.position[2]])
     return frame, frame.to_world(local)
+
+
+def perturbation_tripped(config: PushConfig, p0: float, p: float) -> bool:
+    """Whether the perturbation ``p`` (m) has risen past ``config.max_perturbation_rise`` above ``p0``,
+    its value when the push began (never without a limit). The block out far enough to extract
+    wins over this stop: the push is over either way, and the extraction takes the block away."""
+    limit = config.max_perturbation_rise
+    return limit is not None and p - p0 > limit
 
 
 CONTACT_MARGIN = 0.0005
@@ -257,6 +279,7 @@ class SteppedPush:
             elif self._max_steps <= 0:
                 self.end = PushEnd.MAX_DISTANCE
             self.state = observe(sim, block, self.frame)
+            self._p0 = float(self.state[_P])
         except BaseException:
             self._leave()
             raise
@@ -310,6 +333,8 @@ class SteppedPush:
             self.end = PushEnd.FORCE_LIMIT
         elif self.extract_displacement is not None and next_state[0] >= self.extract_displacement:
             self.end = PushEnd.EXTRACTABLE
+        elif perturbation_tripped(cfg, self._p0, float(next_state[_P])):
+            self.end = PushEnd.PERTURBATION
         elif self.goal_displacement is not None and next_state[0] >= self.goal_displacement:
             self.end = PushEnd.GOAL
         elif len(self.samples) >= self._max_steps:

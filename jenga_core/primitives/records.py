@@ -43,6 +43,12 @@ class PushEnd(enum.StrEnum):
     """The block reached the displacement the caller asked for."""
     NO_ACCESS = "no_access"
     """The pre-contact pose was blocked (the tower has shifted into it)."""
+    PERTURBATION = "perturbation"
+    """The tower's perturbation rose past the push's limit (the rest of the tower was moving with
+    the block); the robot retracted by itself."""
+    UNGRASPABLE = "ungraspable"
+    """The block reached the extraction trigger, but the gripper refused it (a game's failed push,
+    not a failed extraction)."""
 
 
 @dataclass(frozen=True)

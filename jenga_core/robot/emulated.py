@@ -56,6 +56,7 @@ from jenga_core.robot.interface import (
 )
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.sensing import NoiseConfig, NoisySensors, Observation, ground_truth
+from jenga_core.sim.settle import SettleConfig
 from jenga_core.sim.tower import Snapshot, TowerSim
 
 BACKGROUND = -1
@@ -103,8 +104,9 @@ class EmulatedRigConfig:
     motion_seed: int | None = None
     """Seed of the motion error's own generator; None derives one from ``seed`` (a stream apart
     from the sensor noise's)."""
-    extract: ExtractConfig = field(default_factory=ExtractConfig)
-    """The gripper's extract/place primitive (its trigger is the game's, not read here)."""
+    extract: ExtractConfig = field(default_factory=lambda: ExtractConfig(settle=SettleConfig()))
+    """The gripper's extract/place primitive (its trigger is the game's, not read here); the
+    placement is judged once the tower has settled, as a sim session's game judges it."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.motion_sd) and self.motion_sd >= 0):

@@ -75,7 +75,7 @@ from __future__ import annotations
 import enum
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
 import numpy as np
@@ -83,16 +83,15 @@ import numpy as np
 from jenga_core.game.play import (
     GameController,
     GameListener,
+    GameLoop,
     GameRecord,
     NoGameListener,
     PlayConfig,
-    consecutive_score,
 )
 from jenga_core.game.termination import Termination
 from jenga_core.perception.perturbation import PerturbationConfig, PerturbationEstimator, top_slot_pose
 from jenga_core.perception.segment import Segmenter
 from jenga_core.perception.tracker import TrackerConfig
-from jenga_core.primitives.extract import TopLayout
 from jenga_core.primitives.push import (
     CONTACT_MARGIN,
     PushConfig,
@@ -100,6 +99,7 @@ from jenga_core.primitives.push import (
     PushObservation,
     PushPolicy,
     PushTap,
+    perturbation_tripped,
 )
 from jenga_core.primitives.records import (
     ACTION_DIM,
@@ -137,6 +137,7 @@ from jenga_core.robot.transfer import (
 )
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.sensing import NoiseConfig
+from jenga_core.sim.settle import SettleConfig
 
 _Q = slice(0, 4)
 _F = slice(4, 6)
@@ -441,6 +442,7 @@ class _PushRun:
         cfg = self.config
         first = self._sense()
         state = first.state
+        p0 = float(state[_P])
         self.force.start(first.reading.force, first.reading.time)
         if self.max_steps <= 0:
             return PushEnd.MAX_DISTANCE
@@ -456,17 +458,30 @@ class _PushRun:
             phi = float(np.clip(action[0], -cfg.max_heading, cfg.max_heading))
             action = np.array([phi, float(np.clip(action[1], self.lo, self.hi)), 0.0])
             state, force = self._step(state, action)
-            # the fingertip cannot have pushed the block further than it went past the standoff
-            reach = float(self.target[0] - self.start_x) - cfg.standoff
-            if force > cfg.force_limit:
-                return PushEnd.FORCE_LIMIT
-            margin = self.player.options.handover_margin
-            if extract_displacement is not None and min(state[0], reach - margin) >= extract_displacement:
-                return PushEnd.EXTRACTABLE
-            if goal_displacement is not None and min(state[0], reach) >= goal_displacement:
-                return PushEnd.GOAL
-            if len(self.samples) >= self.max_steps:
-                return PushEnd.MAX_DISTANCE
+            end = self._ended(state, force, p0, extract_displacement, goal_displacement)
+            if end is not None:
+                return end
+
+    def _ended(
+        self, state: np.ndarray, force: float, p0: float, extract_displacement: float | None, goal: float | None
+    ) -> PushEnd | None:
+        """How the push ends after a sample that left the estimate ``state`` (9,) and the peak force
+        ``force`` (N), the perturbation having started at ``p0`` (m); None while it goes on."""
+        cfg = self.config
+        # the fingertip cannot have pushed the block further than it went past the standoff
+        reach = float(self.target[0] - self.start_x) - cfg.standoff
+        margin = self.player.options.handover_margin
+        if force > cfg.force_limit:
+            return PushEnd.FORCE_LIMIT
+        if extract_displacement is not None and min(state[0], reach - margin) >= extract_displacement:
+            return PushEnd.EXTRACTABLE
+        if perturbation_tripped(cfg, p0, float(state[_P])):
+            return PushEnd.PERTURBATION
+        if goal is not None and min(state[0], reach) >= goal:
+            return PushEnd.GOAL
+        if len(self.samples) >= self.max_steps:
+            return PushEnd.MAX_DISTANCE
+        return None
 
     def _step(self, state: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, float]:
         """One sample: the motions to the next target, each followed by a force reading (the sample
@@ -752,6 +767,33 @@ class RobotPlayer:
         return _Sensed(s, reading, pose, exact)
 
     # -- the tower ---------------------------------------------------------------------
+    def settle(self, config: SettleConfig) -> None:
+        """Hold the fingertip where it is (outside the tower) until the tower is still: with ground
+        truth, until every block has moved less than ``config.max_speed`` times the interval between
+        two readings ``config.check_every`` apart (after ``config.min_time``), at most
+        ``config.max_time``; without it (a real rig, whose camera cannot tell a block's speed to a
+        millimetre a second), for ``config.max_time``."""
+        waited = 0.0
+
+        def hold(seconds: float) -> None:
+            nonlocal waited
+            self.robot.send(Motion(self.here, seconds))
+            waited += seconds
+            self.time = self.robot.observe(image=False).time
+
+        if self.source is None:
+            hold(config.max_time)
+            return
+        hold(max(config.min_time, config.check_every))
+        last = self.source.truth(segmentation=False).block_positions
+        while waited < config.max_time:
+            hold(config.check_every)
+            now = self.source.truth(segmentation=False).block_positions
+            fastest = float(np.linalg.norm(now - last, axis=1).max()) / config.check_every
+            last = now
+            if fastest < config.max_speed:
+                return
+
     def check(self) -> Termination | None:
         """The termination criterion that holds now, from ground truth or the camera, or None."""
         if self.watch is not None and self.source is not None:
@@ -806,43 +848,102 @@ def play_robot_game(
     if options.reset and robot.capabilities.resettable:
         robot.reset(tower_seed)
     player = RobotPlayer(robot, config, options, segmenter)
-    game = _RobotGame(player, controller, config, listener or NoGameListener(), tower_seed)
-    game.play(tap, seen)
+    game = _RobotGame(player, controller, config, listener or NoGameListener(), tower_seed, tap=tap, seen=seen)
+    game.play()
     record = game.record(expected_max, time.perf_counter() - wall0)
     game.events.game_ended(record)
     return record
 
 
-class _RobotGame:
-    """The state of one game in :func:`play_robot_game`."""
+class NoManipulatorError(RobotError):
+    """A block is out far enough to extract, and the driver has no gripper (no Manipulator)."""
 
-    def __init__(
-        self, player: RobotPlayer, controller: GameController, config: PlayConfig, events: GameListener, seed: int
-    ) -> None:
-        self.player, self.controller, self.config, self.events, self.seed = player, controller, config, events, seed
+
+class RobotRig:
+    """The :class:`~jenga_core.game.rig.GameRig` of a robot session: the primitives through a
+    :class:`RobotPlayer` (pushes perceived as they go, transfers, the tower watched from ground
+    truth or the camera) and the driver's :class:`~jenga_core.robot.interface.Manipulator`; settling
+    is the player's hold-and-watch (:meth:`RobotPlayer.settle`, with ``play.settle``). It keeps every
+    :class:`RobotPush` it made in :attr:`pushed`."""
+
+    def __init__(self, player: RobotPlayer, settle: SettleConfig | None, seen: FrameHook | None = None) -> None:
+        self.player = player
+        self.settle_config = settle
+        self.seen = seen
         robot = player.robot
         self.manipulator = robot if isinstance(robot, Manipulator) else None
-        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 2]))
-        self.layout = TopLayout(first_layer=player.spec.layers)
-        self.untried = player.spec.playable_blocks()
-        self.pushes: list[RobotPush] = []
-        self.traces: list[np.ndarray | None] = []
-        self.extractions: list[ExtractionRecord] = []
-        self.termination: Termination | None = None
+        self.pushed: list[RobotPush] = []
+
+    @property
+    def spec(self) -> TowerSpec:
+        return self.player.spec
+
+    @property
+    def time(self) -> float:
+        return self.player.time
+
+    def push(
+        self, block: BlockId, policy: PushPolicy, *, extract_displacement: float, tap: PushTap | None
+    ) -> PushRecord:
+        done = self.player.push(block, policy, extract_displacement=extract_displacement, tap=tap, seen=self.seen)
+        self.pushed.append(done)
+        return done.record
+
+    def extract_place(self, block: BlockId, slot: tuple[int, int]) -> ExtractionRecord:
+        if self.manipulator is None:
+            raise NoManipulatorError(
+                f"block {block} is out far enough to extract, and {type(self.player.robot).__name__} has no "
+                "gripper (it does not implement Manipulator.extract_place)"
+            )
+        extraction = self.manipulator.extract_place(block, slot)
+        self.player.extracted(block, extraction)
+        return extraction
+
+    def settle(self) -> None:
+        if self.settle_config is not None:
+            self.player.settle(self.settle_config)
+
+    def check(self) -> Termination | None:
+        return self.player.check()
+
+
+class _RobotGame:
+    """The state of one game in :func:`play_robot_game`: the game loop on a :class:`RobotRig`, and
+    how the game ended beyond the termination criteria."""
+
+    def __init__(
+        self,
+        player: RobotPlayer,
+        controller: GameController,
+        config: PlayConfig,
+        events: GameListener,
+        seed: int,
+        *,
+        tap: PushTap | None,
+        seen: FrameHook | None,
+    ) -> None:
+        self.player, self.seed = player, seed
+        self.rig = RobotRig(player, config.settle, seen)
+        self.loop = GameLoop(self.rig, controller, seed, config, events, tap=tap)
+        self.events = events
         self.end, self.reason = RobotGameEnd.TERMINATED, ""
         self.interrupted: PushRecord | None = None
 
-    def play(self, tap: PushTap | None, seen: FrameHook | None) -> None:
+    def play(self) -> None:
         """Play until a termination holds or the game ends otherwise (``end``)."""
-        self.events.game_started(self.player.spec)
         try:
-            while self.termination is None and self.end == RobotGameEnd.TERMINATED:
-                self.termination = self._turn(tap, seen)
+            self.loop.play()
         except EmergencyStop as stop:
             self.end, self.reason, self.interrupted = RobotGameEnd.EMERGENCY_STOP, str(stop), self.player.interrupted
+            self.loop.keep_pushed()
+            return
+        except NoManipulatorError as err:
+            self.end, self.reason = RobotGameEnd.NO_MANIPULATOR, str(err)
+            self.loop.keep_pushed()
             return
         except RobotError as err:
             self.end, self.reason = RobotGameEnd.ROBOT_ERROR, f"{type(err).__name__}: {err}"
+            self.loop.keep_pushed()
             return
         except BaseException as exc:
             # not the robot's doing: a cancel raised by the caller's tap or listener, or a failure
@@ -868,61 +969,21 @@ class _RobotGame:
         except RobotError as err:
             exc.add_note(f"the fingertip was not backed out of the tower: {type(err).__name__}: {err}")
 
-    def _turn(self, tap: PushTap | None, seen: FrameHook | None) -> Termination | None:
-        """Choose, push, check, extract and place, check: the termination that holds after it."""
-        if not self.untried:
-            return Termination.ALL_EXPLORED
-        if self.config.max_pushes is not None and len(self.pushes) >= self.config.max_pushes:
-            return Termination.PUSH_BUDGET
-        block = self.untried.pop(int(self.rng.integers(len(self.untried))))
-        trigger = self.config.extract.trigger_displacement
-        pushed = self.player.push(
-            block, self.controller.begin_push(block), extract_displacement=trigger, tap=tap, seen=seen
-        )
-        trace = self.controller.end_push(pushed.record)
-        self.pushes.append(pushed)
-        self.traces.append(trace)
-        self.events.pushed(pushed.record, trace)
-        termination = self.player.check()
-        if termination is not None or pushed.record.end != PushEnd.EXTRACTABLE:
-            return termination
-        if self.manipulator is None:
-            self.end = RobotGameEnd.NO_MANIPULATOR
-            self.reason = (
-                f"block {block} is out far enough to extract, and {type(self.player.robot).__name__} has no "
-                "gripper (it does not implement Manipulator.extract_place)"
-            )
-            return None
-        free = self.layout.free_slots()
-        slot = free[int(self.rng.integers(len(free)))]
-        extraction = self.manipulator.extract_place(block, slot)
-        if extraction.end in (ExtractionEnd.PLACED, ExtractionEnd.TOWER_DISTURBED):
-            self.layout.occupied[slot] = block.index
-        self.player.extracted(block, extraction)
-        self.extractions.append(extraction)
-        self.events.extracted(extraction)
-        return self.player.check()
-
     def record(self, expected_max: int | None, wall_time: float) -> RobotGameRecord:
-        termination = self.termination if self.end == RobotGameEnd.TERMINATED else termination_for(self.end)
+        loop, player = self.loop, self.player
+        termination = loop.termination if self.end == RobotGameEnd.TERMINATED else termination_for(self.end)
         if termination is None:  # the loop ends with a termination or another end
             raise AssertionError("a robot game ended without a reason")
-        player = self.player
+        base = loop.record(expected_max, player.time - player.time0, wall_time)
+        pushed = self.rig.pushed[: len(loop.pushes)]
+        played = {f.name: getattr(base, f.name) for f in fields(GameRecord)}
+        played["termination"] = termination
         return RobotGameRecord(
-            tower_seed=self.seed,
-            spec=player.spec,
-            pushes=tuple(p.record for p in self.pushes),
-            extractions=tuple(self.extractions),
-            score=consecutive_score(self.extractions),
-            expected_max=expected_max,
-            termination=termination,
-            belief_traces=tuple(self.traces),
-            sim_time=player.time - player.time0,
-            wall_time=wall_time,
+            **played,
             end=self.end,
             reason=self.reason,
-            truths=tuple(p.truth for p in self.pushes),
-            estimates=tuple(p.estimates for p in self.pushes),
+            truths=tuple(p.truth for p in pushed),
+            estimates=tuple(p.estimates for p in pushed),
             interrupted=self.interrupted,
             transfers=tuple(player.transfers),
             ground_truth=player.source is not None,

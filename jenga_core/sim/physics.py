@@ -62,6 +62,14 @@ class PhysicsConfig:
     max_distance: float = 2.0
     """A block this far (metres) from the tower's axis, or any coordinate this large, has been
     flung off by an instability (a toppled tower's blocks land within half a metre)."""
+    sleep: bool = True
+    """Let a resting tower sleep (MuJoCo's sleeping islands, ``mjENBL_SLEEP``) where the game waits
+    for it to settle (``TowerSim.resting``): a sleeping tree is not integrated and its contacts are
+    not solved, so a tower at rest steps about 30 times faster. Pushes, grasps and the tower left
+    alone (``jenga tower stats``' drift check) always run awake."""
+    sleep_tolerance: float = 0.001
+    """Speed (MuJoCo's units: m/s and rad/s of a tree's degrees of freedom) under which a tree may
+    fall asleep (MuJoCo's default)."""
     block_friction: float = 0.4
     """Wood on wood, sliding."""
     finger_friction: float = 0.42

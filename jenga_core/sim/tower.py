@@ -279,6 +279,9 @@ def _quat_angle(q_now: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(np.clip(dots, -1.0, 1.0))
 
 
+_SLEEP = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+
+
 class SimulationUnstable(RuntimeError):  # noqa: N818 - reads as what happened
     """The physics went unstable (NaN or runaway state, a block flung off): the step that
     found it says where; the sim must be reset or rebuilt before it is stepped again."""
@@ -333,6 +336,9 @@ class TowerSim:
         self._torque_adr = self.model.sensor("wrist_torque").adr[0]
         self._tip_geom = self.model.geom("fingertip_geom").id
         self._block_geom0 = self.model.geom(f"geom_{BlockId(0, Position.LEFT)}").id
+        self._block_dofs = np.array(
+            [self.model.joint(f"free_{BlockId.from_index(i)}").dofadr[0] + np.arange(6) for i in range(self.n_blocks)]
+        )
         self._state_kind = mujoco.mjtState.mjSTATE_INTEGRATION
         spin = _rotational_dofs(self.model)
         self._linear_dofs = np.flatnonzero(~spin)
@@ -455,6 +461,39 @@ class TowerSim:
             yield
         finally:
             self.model.opt.noslip_iterations = self.physics.noslip_iterations
+
+    @contextmanager
+    def resting(self) -> Iterator[None]:
+        """Within this block the tower is left to come to rest (settling between a game's actions):
+        with ``physics.sleep`` MuJoCo's sleeping islands are enabled, so that trees slower than
+        ``physics.sleep_tolerance`` stop being integrated and a resting tower costs almost nothing to
+        step. On the way out every tree is woken again: pushes, grasps and the tower left alone (the
+        drift check) run on the awake physics, as they do without sleeping."""
+        if not self.physics.sleep:
+            yield
+            return
+        opt = self.model.opt
+        opt.sleep_tolerance = self.physics.sleep_tolerance
+        opt.enableflags |= _SLEEP
+        try:
+            yield
+        finally:
+            opt.enableflags &= ~_SLEEP
+            mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def awake_blocks(self) -> int:
+        """How many blocks the physics integrates now (all of them unless :meth:`resting`)."""
+        awake = self.data.body_awake[self._bodies]
+        return int(np.count_nonzero(awake))
+
+    def block_speeds(self) -> np.ndarray:
+        """Each block's speed, shape (n_blocks,), m/s: its centre's linear speed plus its angular
+        speed times the radius of gyration (0.023 m), as :meth:`block_displacements` combines them."""
+        vel = self.data.qvel[self._block_dofs]  # (n, 6): free joints, linear (world) then angular
+        lin = np.linalg.norm(vel[:, :3], axis=1)
+        ang = np.linalg.norm(vel[:, 3:], axis=1)
+        return lin + RADIUS_OF_GYRATION * ang
 
     def snapshot(self) -> Snapshot:
         size = mujoco.mj_stateSize(self.model, self._state_kind)

@@ -7,6 +7,7 @@ from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig, HMAController
 from jenga_core.control.mpc import MPCConfig
 from jenga_core.game.play import PlayConfig, play_game, table1_counts
+from jenga_core.inference.belief import Belief, PushBuffer
 from tests.jenga_core.control.test_toys import F, ToyInference, ToyModel, contact_state, run_toy_push
 
 GAP = 4
@@ -79,3 +80,45 @@ def test_hma_plays_a_short_game_on_a_simulated_tower() -> None:
     assert 0 <= game.score <= game.placed <= len(game.extractions) <= len(game.pushes)
     counts = table1_counts([game]).all
     assert counts.push_successes == len(game.extractions) and counts.place_successes == game.placed
+
+
+class SureItIsStuck(ToyInference):
+    """An inference that believes "no move" from the first step, touched or not (an undertrained
+    model during the approach)."""
+
+    def posterior(self, buffer: PushBuffer) -> Belief:
+        belief = super().posterior(buffer)
+        return Belief(np.array([0.004, 0.99, 0.003, 0.003]), belief.state_mean, belief.state_std)
+
+
+def test_hma_decides_retraction_in_contact_only() -> None:
+    model = ToyModel()
+    hma = HMAController(model, SureItIsStuck(model), HMAConfig(mpc=MPCConfig(samples=16)))
+    _, actions, retracted = run_toy_push(
+        hma, contact_state(gap_steps=GAP), Concept.EASY_MOVE, 30, np.random.default_rng(1), contact_after=GAP
+    )
+    assert retracted
+    # travel reaches the standoff plus a step at step 5: three sure beliefs in contact, then back
+    contact_step = round(hma.config.contact_travel / 0.001)
+    assert len(actions) == contact_step + hma.config.retract_consecutive - 1
+    untouched = hma.config.min_steps + hma.config.retract_consecutive - 1
+    assert len(actions) > untouched, "counting beliefs before contact, it would have left at step 5"
+
+
+@pytest.mark.parametrize("concept", [Concept.NO_MOVE, Concept.EASY_MOVE])
+def test_the_mpc_retracts_from_a_stuck_block_and_pushes_an_easy_one(concept: Concept) -> None:
+    model = ToyModel()
+    hma = HMAController(model, ToyInference(model), HMAConfig(mpc=MPCConfig(samples=64), retraction="mpc"))
+    _, actions, retracted = run_toy_push(
+        hma, contact_state(gap_steps=GAP), concept, 30, np.random.default_rng(5), contact_after=GAP
+    )
+    assert retracted == (concept == Concept.NO_MOVE)
+    if retracted:
+        assert GAP < len(actions) <= GAP + 6, f"retracted after {len(actions)} steps"
+
+
+def test_hma_config_refuses_nonsense() -> None:
+    with pytest.raises(ValueError, match="retraction"):
+        HMAConfig(retraction="never")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="p_weight"):
+        HMAConfig(p_weight=-1.0)

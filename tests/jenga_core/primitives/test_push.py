@@ -154,3 +154,38 @@ def test_force_limit_is_configurable(tower: SettledTower) -> None:
     soft = push(tower.fresh(), stuck, ConstantPush(), replace(PushConfig(), force_limit=0.6))
     assert soft.end == PushEnd.FORCE_LIMIT
     assert 0.6 < soft.max_force < 1.2
+
+
+def test_a_push_that_drags_the_top_section_stops_on_the_perturbation_rise(tower: SettledTower) -> None:
+    # L13L of tower 0 carries 0.57 N: pushed straight it comes out at 0.8 N, under the force
+    # limit, dragging the four layers above it by about 11 mm
+    block = BlockId(13, Position.LEFT)
+    assert 0.3 < tower.loads[block.index] < 1.0
+
+    def above_moved(sim: TowerSim) -> float:
+        return float(sim.block_displacements()[3 * (block.layer + 1) :].max())
+
+    sim = tower.fresh()
+    free = push(sim, block, ConstantPush(), extract_displacement=0.034)
+    dragged = above_moved(sim)
+    assert free.end == PushEnd.EXTRACTABLE and free.max_force < PushConfig().force_limit
+    assert dragged > 0.008, "without the stop the top section goes with the block"
+
+    sim = tower.fresh()
+    watched = push(sim, block, ConstantPush(), PushConfig(max_perturbation_rise=0.0006), extract_displacement=0.034)
+    assert watched.end == PushEnd.PERTURBATION
+    p0 = watched.samples[0].state[6]
+    assert watched.samples[-1].next_state[6] - p0 > 0.0006
+    assert watched.samples[-2].next_state[6] - p0 <= 0.0006, "it stopped at the first sample past the limit"
+    assert above_moved(sim) < 0.35 * dragged
+    assert watched.displacement < 0.01
+
+
+def test_the_perturbation_stop_leaves_loose_and_stuck_blocks_alone(tower: SettledTower) -> None:
+    config = PushConfig(max_perturbation_rise=0.0006)
+    loose = push(tower.fresh(), tower.loose_block(), ConstantPush(), config, extract_displacement=0.034)
+    assert loose.end == PushEnd.EXTRACTABLE
+    stuck = push(tower.fresh(), tower.stuck_blocks(range(2, 6))[0], ConstantPush(), config)
+    assert stuck.end == PushEnd.FORCE_LIMIT
+    with pytest.raises(ValueError, match="max_perturbation_rise"):
+        PushConfig(max_perturbation_rise=0.0)
