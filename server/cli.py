@@ -359,6 +359,16 @@ def cmd_bench_sim(args: argparse.Namespace) -> int:
         f" other {result.other_share:.0%}"
     )
     print(f"  samples {result.samples}, pushes {result.pushes}, wall {result.wall_time:.1f} s")
+    rest = result.rest
+    print(
+        f"  tower at rest        {rest.asleep_rest_steps_per_second:8.0f} steps/s asleep,"
+        f" {rest.awake_rest_steps_per_second:.0f} awake ({rest.speedup:.0f} x; sleeping islands)"
+    )
+    print(
+        f"  settling in a game   {rest.asleep_settle_wall:8.2f} s asleep, {rest.awake_settle_wall:.2f} s awake"
+        f" ({rest.settle_speedup:.1f} x; {rest.settles} settles of a {rest.game_pushes}-push game,"
+        f" {rest.asleep_settle_waited:.1f} and {rest.awake_settle_waited:.1f} s simulated)"
+    )
     return 0
 
 

@@ -116,7 +116,7 @@ def resolve_model(store: Any, spec: str) -> Path:
 def cmd_play(args: argparse.Namespace) -> int:
     _prepare_gl()
     from jenga_core.control.hma import HMAConfig
-    from jenga_core.experiments.play import PLAY_SEED, Games, PlayRequest
+    from jenga_core.experiments.play import PLAY_SEED, Games, Player, PlayRequest
     from jenga_core.game.oracle import ORACLE
     from jenga_core.store.schema import SessionKind
     from jenga_core.store.store import StoreError
@@ -125,12 +125,10 @@ def cmd_play(args: argparse.Namespace) -> int:
     if args.seed is None:
         args.seed = PLAY_SEED
     store = open_store()
-    oracle = args.model == ORACLE
-    if oracle and (args.robot or args.noise):
-        raise SystemExit(
-            "jenga: the oracle reads the simulation's truth: it plays simulated towers only, without --noise"
-        )
-    folder = None if oracle else resolve_model(store, args.model)
+    player: Player = "oracle" if args.model == ORACLE else "exploration" if args.model == "exploration" else "hma"
+    if player != "hma" and (args.robot or args.noise):
+        raise SystemExit(f"jenga: the {player} player plays simulated towers on their true state (no --robot, --noise)")
+    folder = resolve_model(store, args.model) if player == "hma" else None
     defaults = HMAConfig()
     hma = replace(
         defaults,
@@ -149,7 +147,7 @@ def cmd_play(args: argparse.Namespace) -> int:
             workers=args.workers,
             model_run=int(args.model) if args.model.isdigit() else None,
             controller=hma,
-            oracle=oracle,
+            player=player,
             oracle_ceiling=args.oracle,
             **(robot_play_fields(get_settings(), args.robot) if args.robot else {}),
         )
@@ -158,14 +156,17 @@ def cmd_play(args: argparse.Namespace) -> int:
         run_id = games.open(code_version=code_version(), session=kind)  # a bad model records nothing
     except (ValueError, StoreError) as exc:
         raise SystemExit(f"jenga: {exc}") from exc
-    player = "the oracle (perfect knowledge of the simulated tower)" if oracle else folder
-    print(f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {player}", file=sys.stderr)
+    who = {"oracle": "the oracle (perfect knowledge of the simulated tower)", "exploration": "the exploration policy"}
+    print(
+        f"run {run_id}: playing {args.towers} tower(s) from seed {args.seed} with {who.get(player, folder)}",
+        file=sys.stderr,
+    )
     monitor = BarMonitor("playing")
     try:
         results = games.run(monitor)
     finally:
         monitor.close()
-    return _report_games(run_id, folder or ORACLE, request.params()["tower_seeds"], results, args.json)
+    return _report_games(run_id, folder or player, request.params()["tower_seeds"], results, args.json)
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
@@ -598,7 +599,8 @@ def _add_play(sub: Any) -> None:
     p.add_argument(
         "--model",
         required=True,
-        help="training run id, a model folder, 'shipped', or 'oracle' (perfect knowledge of the simulated tower)",
+        help="training run id, a model folder, 'shipped'; or no model: 'oracle' (perfect knowledge of the simulated "
+        "tower) or 'exploration' (the paper's base exploration policy)",
     )
     p.add_argument("--towers", type=_positive_int, default=1)
     p.add_argument("--seed", type=int, default=None, help="seed of the test towers (default 1000)")

@@ -25,10 +25,10 @@ from scipy import stats
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig, HMAController, StateObserver
 from jenga_core.experiments.monitor import Monitor, PushCounter, QuietMonitor, StepInfo, check_stop, run_in_order
-from jenga_core.game.exploration import tower_seeds
+from jenga_core.game.exploration import ExplorationConfig, RandomPushPolicy, tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import ORACLE, OracleController
-from jenga_core.game.play import GameController, GameRecord, PlayConfig, play_game, table1_counts
+from jenga_core.game.play import GameController, GameRecord, PlayConfig, PolicyController, play_game, table1_counts
 from jenga_core.game.termination import Termination
 from jenga_core.inference.belief import ConceptInference, InferenceConfig
 from jenga_core.inference.exact import ExactInference, FilteredInference
@@ -52,6 +52,7 @@ PLAY_SEED = 1000
 """Default seed of the test towers: apart from exploration's seeds (0, 1, ...)."""
 
 Engine = Literal["window", "hmm"]
+Player = Literal["hma", "oracle", "exploration"]
 SegmenterName = Literal["exact", "classical", "segnet"]
 """How perception segments the camera patch: MuJoCo's exact instance masks (the upper bound of
 perception), the OpenCV baseline, or the learned network (weights from a file)."""
@@ -115,9 +116,11 @@ class PlayRequest:
     driver: str | None = None
     robot_game: RobotGameConfig = field(default_factory=RobotGameConfig)
     """How games through a driver move (``motions_per_sample``, transfers) and sense."""
-    oracle: bool = False
-    """The games are played by the oracle (:mod:`jenga_core.game.oracle`: perfect knowledge of the
-    simulated tower) instead of an HMA model (``model_dir`` None)."""
+    player: Player = "hma"
+    """Who plays: the HMA controller with the model in ``model_dir``; the oracle
+    (:mod:`jenga_core.game.oracle`: perfect knowledge of the simulated tower); or the paper's
+    base exploration policy (random contact locations and headings, never retracting by choice).
+    The last two need no model (``model_dir`` None)."""
     oracle_ceiling: bool = False
     """Also let the oracle play each tower (not recorded): its score is each game's
     ``oracle_max``, the ceiling beside the static expected maximum."""
@@ -131,12 +134,12 @@ class PlayRequest:
             raise ValueError(f"max_pushes must be at least 1, got {self.max_pushes}")
         if self.inference not in ("window", "hmm"):
             raise ValueError(f"inference must be 'window' or 'hmm', got {self.inference!r}")
-        if self.oracle and self.model_dir is not None:
-            raise ValueError("the oracle plays without a model: give model_dir None")
-        if not self.oracle and self.model_dir is None:
-            raise ValueError("a model folder is needed (model_dir), unless the oracle plays")
-        if self.oracle and (self.noise or self.sees):
-            raise ValueError("the oracle reads the simulation's truth: it plays simulated towers only, without noise")
+        if self.player not in ("hma", "oracle", "exploration"):
+            raise ValueError(f"player must be 'hma', 'oracle' or 'exploration', got {self.player!r}")
+        if (self.player == "hma") != (self.model_dir is not None):
+            raise ValueError("the HMA player needs a model folder (model_dir), the oracle and exploration none")
+        if self.player != "hma" and (self.noise or self.sees):
+            raise ValueError(f"the {self.player} player plays simulated towers on their true state only")
         if sum((self.noise, self.perception, self.driver is not None)) > 1:
             raise ValueError("noise, perception and a driver exclude each other: the controller sees one of them")
         if self.driver is not None and not self.driver.strip():
@@ -182,7 +185,8 @@ class PlayRequest:
     def params(self) -> dict[str, Any]:
         return {
             "command": "play",
-            "model": ORACLE if self.oracle else str(self.model_dir),
+            "model": str(self.model_dir) if self.player == "hma" else self.player,
+            "player": self.player,
             "oracle_ceiling": self.oracle_ceiling,
             "model_run": self.model_run,
             "towers": self.towers,
@@ -414,7 +418,7 @@ class Games:
         return self.run_id
 
     def run(self, monitor: Monitor | None = None) -> list[tuple[GameRecord, int | None]]:
-        if self.run_id is None or (self.model is None and not self.request.oracle):
+        if self.run_id is None or (self.model is None and self.request.player == "hma"):
             raise RuntimeError("open the games before running them")
         mon = monitor or QuietMonitor()
         run_id, model, req = self.run_id, self.model, self.request
@@ -441,7 +445,7 @@ class Games:
                         inference=inference,
                         observer=observer,
                     )
-                controller: GameController = OracleController() if hma is None else hma
+                controller: GameController = hma or self._player(tower_seed)
                 expected = self._expected_max(tower_seed)
                 recorder = _Recorder(self.store, run_id, names, mon, counter, observer=observer)
 
@@ -473,6 +477,15 @@ class Games:
         with self.store.closing(run_id):
             check_stop(mon)
             return run_in_order(one, tower_seeds(req.seed, req.towers), req.workers, mon)
+
+    def _player(self, tower_seed: int) -> GameController:
+        """The model-free player of the request: the oracle, or the exploration policy (its random
+        pushes drawn from the tower's seed, stream 3)."""
+        if self.request.player == ORACLE:
+            return OracleController()
+        base = ExplorationConfig()
+        rng = np.random.default_rng(np.random.SeedSequence([tower_seed, 3]))
+        return PolicyController(RandomPushPolicy(rng, heading_sd=base.heading_sd, lateral_sd=base.lateral_sd))
 
     def _with_oracle(self, game: GameRecord) -> GameRecord:
         """``game`` with the oracle's score on its tower as ``oracle_max`` (``oracle_ceiling``)."""

@@ -113,3 +113,21 @@ def test_calibrate_measures_a_driver_and_writes_the_file_its_games_read(
     assert one_json_object(redone.stdout)["file"] == str(out) and DriverCalibration.load(out).samples == samples
     unknown = run_jenga(["calibrate", "--robot", "no-such-rig", "--json"], lab)
     assert unknown.returncode != 0 and "no-such-rig" in unknown.stderr and not unknown.stdout
+
+
+def test_play_with_the_oracle_as_player_and_as_ceiling(lab: Path) -> None:
+    oracle = run_jenga(["play", "--model", "oracle", "--towers", "1", "--max-pushes", "2", "--json"], lab)
+    assert oracle.returncode == 0, oracle.stderr
+    doc = one_json_object(oracle.stdout)
+    assert doc["model"] == "oracle"
+    assert doc["scores"] == [2.0], "every turn it keeps is a block placed"
+    shown = one_json_object(run_jenga(["runs", "show", str(doc["run_id"]), "--json"], lab).stdout)
+    params = shown["params"]
+    assert isinstance(params, dict) and params["player"] == "oracle" and params["model"] == "oracle"
+
+    args = ["play", "--model", "exploration", "--towers", "1", "--max-pushes", "2", "--oracle", "--json"]
+    explored = one_json_object(run_jenga(args, lab).stdout)
+    assert explored["oracle_max"] == [2], "the oracle plays the same game, the same push budget"
+    assert explored["fraction_of_oracle"] == explored["scores"][0] / 2  # type: ignore[index]
+    refused = run_jenga(["play", "--model", "oracle", "--robot"], lab)
+    assert refused.returncode != 0 and "simulated towers" in refused.stderr
