@@ -210,8 +210,10 @@ class GamesCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     session_id: RowId
-    model: str = Field(default="shipped", pattern=r"^(shipped|[0-9]{1,12})$")
-    """``shipped`` or a finished training run's id."""
+    model: str = Field(default="shipped", pattern=r"^(shipped|oracle|exploration|[0-9]{1,12})$")
+    """``shipped`` or a finished training run's id; or no model, on a sim session: ``oracle`` (perfect
+    knowledge of the simulated tower: the reference ceiling) or ``exploration`` (the paper's base
+    exploration policy)."""
     towers: int = Field(default=1, ge=1, le=100)
     seed: int = Field(default=1000, ge=0, le=MAX_SEED)
     max_pushes: int | None = Field(default=None, ge=1, le=45)

@@ -1,10 +1,11 @@
-"""A whole Jenga game through any robot driver: the game loop of a robot session.
+"""A whole Jenga game through any robot driver: the rig of a robot session.
 
 :func:`play_robot_game` is :func:`jenga_core.game.play.play_game` for a
 :class:`~jenga_core.robot.interface.Robot` instead of a :class:`~jenga_core.sim.tower.TowerSim`:
-the same state machine (choose an untried block at random from the tower seed, push it under the
-controller's policy, extract and place it once it is out past the trigger, check the tower after
-every primitive), the same records (:class:`~jenga_core.game.play.GameRecord`, so the store, the
+the same game loop (:class:`~jenga_core.game.play.GameLoop`: choose an untried block at random
+from the tower seed, push it under the controller's policy, let the tower settle and check it,
+extract and place it once it is out past the trigger, settle and check again) on a
+:class:`RobotRig`, the same records (:class:`~jenga_core.game.play.GameRecord`, so the store, the
 recorder and Table 1 take them unchanged), but everything the game knows comes through the driver:
 
 - **Aiming**: from the driver's :class:`~jenga_core.robot.interface.RigCalibration` (the tower's

@@ -186,6 +186,22 @@ def test_games_with_an_unknown_model_are_refused_without_a_run(lab: tuple[TestCl
     assert client.get(f"/api/v1/sessions/{sid}").json()["status"] == "idle"
 
 
+def test_the_oracle_plays_a_sim_session_labelled_as_the_oracle(lab: tuple[TestClient, FastAPI]) -> None:
+    client, app = lab
+    sid = _session(client, app)
+    body = {"session_id": sid, "model": "oracle", "towers": 1, "max_pushes": 2, "expected_max": False}
+    job = client.post("/api/v1/jobs/games", json=body)
+    assert job.status_code == 202, job.text
+    done = _wait(app, job.json()["id"])
+    assert done["status"] == "finished", done["error"]
+    assert done["result"]["scores"] == [2.0]
+    run = client.get(f"/api/v1/runs/{done['run_id']}").json()
+    assert run["params"]["player"] == "oracle" and run["params"]["model"] == "oracle"
+    robot = _session(client, app, kind="robot", seed=1)
+    refused = client.post("/api/v1/jobs/games", json={**body, "session_id": robot})
+    assert refused.status_code == 400 and "sim session" in refused.json()["detail"]
+
+
 def test_training_runs_on_stored_explorations_and_lists_its_model(lab: tuple[TestClient, FastAPI]) -> None:
     client, app = lab
     bad = client.post("/api/v1/jobs/trainings", json={"exploration_runs": [987654]})

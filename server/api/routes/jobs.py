@@ -15,8 +15,9 @@ from pydantic_core import to_json
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
 from jenga_core.experiments.explore import Exploration, ExploreRequest
-from jenga_core.experiments.play import Games, PlayRequest, games_summary, model_folder
+from jenga_core.experiments.play import Games, Player, PlayRequest, games_summary, model_folder
 from jenga_core.experiments.train import Training, TrainRequest
+from jenga_core.game.oracle import ORACLE
 from server.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
 from server.jobs import Job, evaluation_summary, exploration_summary, training_summary
 from server.robot_play import robot_play_fields
@@ -74,10 +75,14 @@ def start_games(
     session; a robot session's controller sees and feels (the rig camera segmented and tracked,
     the filtered force), its camera images streamed to rerun; games are scored on the simulation."""
     session = sessions.get(body.session_id)
-    folder, model_run = model_folder(store, body.model, settings.shipped_model)
     robot = session.kind == "robot"
+    player: Player = "oracle" if body.model == ORACLE else "exploration" if body.model == "exploration" else "hma"
+    if player != "hma" and robot:
+        raise HTTPException(400, f"the {player} player plays simulated towers on their true state: use a sim session")
+    folder, model_run = model_folder(store, body.model, settings.shipped_model) if player == "hma" else (None, None)
     request = PlayRequest(
         model_dir=folder,
+        player=player,
         towers=body.towers,
         seed=body.seed,
         max_pushes=body.max_pushes,
