@@ -19,6 +19,7 @@ from jenga_core.game.termination import Termination, check
 from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
 from jenga_core.primitives.push import ConstantPush, PushConfig, PushObservation
 from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, ExtractionEnd, ExtractionRecord, PushEnd, PushRecord
+from jenga_core.robot import game as robot_game
 from jenga_core.robot.emulated import EmulatedRig, EmulatedRigConfig
 from jenga_core.robot.game import (
     LagCompensated,
@@ -47,6 +48,7 @@ from jenga_core.robot.registry import ENTRY_POINT_GROUP, available_drivers, load
 from jenga_core.robot.tower_watch import TruthWatch
 from jenga_core.robot.transfer import outside
 from jenga_core.sim.blocks import BlockId, Position, TowerSpec
+from jenga_core.sim.settle import SettleConfig
 from tests.conftest import SettledTower
 
 QX, QY, FX, FY, P = (STATE_FIELDS.index(n) for n in ("q_x", "q_y", "f_x", "f_y", "p"))
@@ -447,3 +449,31 @@ def test_the_truth_watch_is_the_simulations_termination_check(rig: EmulatedRig) 
     assert watch.perturbation(truth, exclude=block) == pytest.approx(sim.tower_perturbation(exclude=block), abs=1e-6)
     config = PlayConfig().termination
     assert watch.check(truth) == check(sim, config) == Termination.BLOCK_DROPPED
+
+
+def test_the_robot_waits_for_the_tower_to_settle_and_the_game_waits_after_every_primitive(
+    rig: EmulatedRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    player = RobotPlayer(rig, PlayConfig(), RobotGameConfig(), segmenter=None)
+    sim = rig.sim
+    block = BlockId(sim.spec.layers - 1, Position.MIDDLE)
+    pose = sim.block_pose(block)
+    sim.teleport_block(block, pose.position + np.array([0.0, 0.0, 0.004]), pose.quaternion)
+    config = SettleConfig(max_speed=0.002, min_time=0.05, max_time=1.0)
+    t0 = sim.time
+    player.settle(config)
+    assert config.min_time <= sim.time - t0 < config.max_time, "it waited until the tower was still"
+    assert float(sim.block_speeds().max()) < 2 * config.max_speed
+    np.testing.assert_allclose(sim.finger_position(), player.here, atol=0.002)  # it held outside the tower
+
+    waited: list[float] = []
+
+    class Timed(RobotPlayer):
+        def settle(self, settle: SettleConfig) -> None:
+            t = rig.sim.time
+            super().settle(settle)
+            waited.append(rig.sim.time - t)
+
+    monkeypatch.setattr(robot_game, "RobotPlayer", Timed)
+    game = play_robot_game(rig, PolicyController(ConstantPush()), PlayConfig(max_pushes=2), tower_seed=0)
+    assert len(waited) == len(game.pushes) + len(game.extractions) and all(w > 0 for w in waited)
