@@ -64,7 +64,15 @@ class SimRig:
     def push(
         self, block: BlockId, policy: PushPolicy, *, extract_displacement: float, tap: PushTap | None
     ) -> PushRecord:
-        return push(self.sim, block, policy, self.push_config, extract_displacement=extract_displacement, tap=tap)
+        return push(
+            self.sim,
+            block,
+            policy,
+            self.push_config,
+            extract_displacement=extract_displacement,
+            min_protrusion=self.extract_config.min_protrusion + self.extract_config.handover_margin,
+            tap=tap,
+        )
 
     def extract_place(self, block: BlockId, slot: tuple[int, int]) -> ExtractionRecord:
         return extract_place(self.sim, block, self.layout, self._rng, self.extract_config, slot=slot)

@@ -17,6 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
+from jenga_core.primitives.extract import protrusion
 from jenga_core.primitives.records import ACTION_DIM, STATE_FIELDS, PushEnd, PushRecord, Sample
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import TowerSim
@@ -185,6 +186,7 @@ def push(
     config: PushConfig | None = None,
     *,
     extract_displacement: float | None = None,
+    min_protrusion: float | None = None,
     goal_displacement: float | None = None,
     tap: PushTap | None = None,
 ) -> PushRecord:
@@ -196,7 +198,11 @@ def push(
     (against the push axis) while sliding its contact location towards ``w``, and records
     a sample. It ends when the policy retracts, the finger has travelled
     ``config.max_travel``, the in-plane force passes ``config.force_limit`` (checked every
-    physics step), the block is out by ``extract_displacement`` or ``goal_displacement``.
+    physics step), the block is out by ``extract_displacement`` (and, given ``min_protrusion``, its
+    far end out of the tower's footprint by that much, measured along its slot:
+    :func:`~jenga_core.primitives.extract.protrusion`; a block whose push began out of its slot
+    or that turned is pushed on, within the push's travel, until the gripper can take it) or
+    ``goal_displacement``.
     The probe then backs off and returns to its park position. ``tap``, when given, is told
     each step's observation and the action taken (a live viewer, a progress bar).
 
@@ -211,6 +217,7 @@ def push(
         policy.start(block),
         config,
         extract_displacement=extract_displacement,
+        min_protrusion=min_protrusion,
         goal_displacement=goal_displacement,
     ) as stepped:
         while stepped.end is None:
@@ -251,6 +258,7 @@ class SteppedPush:
         config: PushConfig | None = None,
         *,
         extract_displacement: float | None = None,
+        min_protrusion: float | None = None,
         goal_displacement: float | None = None,
     ) -> None:
         config = config or PushConfig()
@@ -259,6 +267,7 @@ class SteppedPush:
         self.block = block
         self.config = config
         self.extract_displacement = extract_displacement
+        self.min_protrusion = min_protrusion
         self.goal_displacement = goal_displacement
         self.samples: list[Sample] = []
         self.end: PushEnd | None = None
@@ -331,7 +340,7 @@ class SteppedPush:
         self.state = next_state
         if tripped:
             self.end = PushEnd.FORCE_LIMIT
-        elif self.extract_displacement is not None and next_state[0] >= self.extract_displacement:
+        elif self._extractable(next_state):
             self.end = PushEnd.EXTRACTABLE
         elif perturbation_tripped(cfg, self._p0, float(next_state[_P])):
             self.end = PushEnd.PERTURBATION
@@ -340,6 +349,11 @@ class SteppedPush:
         elif len(self.samples) >= self._max_steps:
             self.end = PushEnd.MAX_DISTANCE
         return self.end
+
+    def _extractable(self, state: np.ndarray) -> bool:
+        if self.extract_displacement is None or state[0] < self.extract_displacement:
+            return False
+        return self.min_protrusion is None or protrusion(self.sim, self.block) >= self.min_protrusion
 
     def finish(self) -> PushRecord:
         """Back the finger off and park it (unless the push had no access), leave ``in_motion``,

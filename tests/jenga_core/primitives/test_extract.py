@@ -86,3 +86,18 @@ def test_extract_place_lays_the_block_in_the_slot_it_is_given_and_judges_it_sett
     assert sim.time - t0 > ExtractConfig().settle_time
     with pytest.raises(ValueError, match="not a free top slot"):
         extract_place(sim, tower.loose_block(), layout, np.random.default_rng(0), settled, slot=slot)
+
+
+def test_a_push_short_of_the_grasp_pushes_on_until_the_gripper_can_take_the_block(tower: SettledTower) -> None:
+    trigger = ExtractConfig().trigger_displacement
+    sim = tower.fresh()
+    block = tower.loose_block()
+    plain = push(sim, block, ConstantPush(), extract_displacement=trigger)
+    assert plain.end == PushEnd.EXTRACTABLE and protrusion(sim, block) < 0.036
+    sim = tower.fresh()
+    further = push(sim, block, ConstantPush(), extract_displacement=trigger, min_protrusion=0.036)
+    assert further.end == PushEnd.EXTRACTABLE
+    assert protrusion(sim, block) >= 0.036 and further.displacement > plain.displacement + 0.001
+    sim = tower.fresh()
+    beyond = push(sim, block, ConstantPush(), extract_displacement=trigger, min_protrusion=0.06)
+    assert beyond.end == PushEnd.MAX_DISTANCE, "not further than the push's travel"
