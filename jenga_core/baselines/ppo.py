@@ -24,6 +24,7 @@ as SB3 does); loading a policy leaves the global PyTorch generator as it was.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -270,7 +271,7 @@ def _ppo_config(d: dict[str, Any]) -> PPOConfig:
 def _config_from(default: Any, value: Any) -> Any:
     """The config dataclass ``default`` with the fields of its ``asdict`` form ``value``: each
     field takes the type of its default (a nested config, a tuple, a number); a field the file
-    lacks keeps its default."""
+    lacks keeps its default; an optional field (``X | None``) takes None, or the type ``X``."""
     if not isinstance(value, dict):
         raise TypeError(f"{type(default).__name__}: expected an object, got {type(value).__name__}")
     kwargs: dict[str, Any] = {}
@@ -278,6 +279,15 @@ def _config_from(default: Any, value: Any) -> Any:
         if f.name not in value:
             continue
         old, raw = getattr(default, f.name), value[f.name]
+        if raw is None:
+            kwargs[f.name] = None
+            continue
+        if old is None:
+            kinds = [k for k in typing.get_args(typing.get_type_hints(type(default))[f.name]) if k is not type(None)]
+            if len(kinds) != 1:
+                raise TypeError(f"{type(default).__name__}.{f.name}: cannot tell the type of its value")
+            kind: Callable[..., Any] = kinds[0]
+            old = kind() if isinstance(kind, type) and dataclasses.is_dataclass(kind) else kind(raw)
         if dataclasses.is_dataclass(old):
             kwargs[f.name] = _config_from(old, raw)
         elif isinstance(old, tuple):
