@@ -200,6 +200,8 @@ def test_the_oracle_plays_a_sim_session_labelled_as_the_oracle(lab: tuple[TestCl
     robot = _session(client, app, kind="robot", seed=1)
     refused = client.post("/api/v1/jobs/games", json={**body, "session_id": robot})
     assert refused.status_code == 400 and "sim session" in refused.json()["detail"]
+    for opened in (sid, robot):  # the module's lab holds a bounded number of sessions
+        assert client.delete(f"/api/v1/sessions/{opened}").status_code in (200, 204)
 
 
 def test_training_runs_on_stored_explorations_and_lists_its_model(lab: tuple[TestClient, FastAPI]) -> None:
