@@ -80,8 +80,8 @@ class HMAConfig:
     p_weight: float = 0.3
     """P on the predicted tower perturbation (the MPC's cost units). 0.3 is the main text's cost
     on perturbing the tower; the supplement's HMA controller drops the term (0). The default
-    keeps it: the game loses most of its points to pushes that drag the tower, and the main text
-    names tower perturbation as what the controller must avoid."""
+    follows the main text, which names tower perturbation as what the controller must avoid
+    (the two score alike: ``jenga_core/DECISIONS.md``)."""
     retraction: Literal["belief", "mpc"] = "belief"
     """How the controller decides to retract: on the belief in "no move" (``retract_threshold``
     for ``retract_consecutive`` steps), or by the MPC's rollouts (holding still against pushing

@@ -36,8 +36,8 @@ class ExtractConfig:
     handover_margin: float = 0.002
     """A game's push hands a block over only once it protrudes this much (metres) beyond
     ``min_protrusion``: as the fingertip leaves and the tower settles, a block pushed out of a
-    high layer can slide back by a couple of millimetres (2.1 mm seen), and the gripper would
-    then refuse it."""
+    high layer can slide back by a couple of millimetres, and the gripper would then refuse it
+    (``jenga_core/DECISIONS.md``)."""
     pull_speed: float = 0.5
     clearance: float = 0.006
     """How far beyond the tower footprint the block's near end is pulled before transfer."""
