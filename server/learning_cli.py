@@ -116,8 +116,7 @@ def resolve_model(store: Any, spec: str) -> Path:
 def cmd_play(args: argparse.Namespace) -> int:
     _prepare_gl()
     from jenga_core.control.hma import HMAConfig
-    from jenga_core.experiments.play import PLAY_SEED, Games, Player, PlayRequest
-    from jenga_core.game.oracle import ORACLE
+    from jenga_core.experiments.play import PLAY_SEED, Games, PlayRequest, player_for
     from jenga_core.store.schema import SessionKind
     from jenga_core.store.store import StoreError
     from server.robot_play import robot_play_fields
@@ -125,7 +124,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     if args.seed is None:
         args.seed = PLAY_SEED
     store = open_store()
-    player: Player = "oracle" if args.model == ORACLE else "exploration" if args.model == "exploration" else "hma"
+    player = player_for(args.model)
     if player != "hma" and (args.robot or args.noise):
         raise SystemExit(f"jenga: the {player} player plays simulated towers on their true state (no --robot, --noise)")
     folder = resolve_model(store, args.model) if player == "hma" else None

@@ -177,9 +177,10 @@ class HMAController:
         belief = self.inference.posterior(self._buffer)
         self.beliefs.append(belief)
         cfg = self.config
-        touching = obs.travel >= cfg.contact_travel - 1e-9
-        sure = len(self._buffer) >= cfg.min_steps and belief.prob(Concept.NO_MOVE) > cfg.retract_threshold
-        self._above = self._above + 1 if touching and sure else 0
+        # retraction is decided in contact only, on enough observed transitions
+        deciding = obs.travel >= cfg.contact_travel - 1e-9 and len(self._buffer) >= cfg.min_steps
+        sure = belief.prob(Concept.NO_MOVE) > cfg.retract_threshold
+        self._above = self._above + 1 if deciding and sure else 0
         if cfg.retraction == "belief" and self._above >= cfg.retract_consecutive:
             return self._retract()
         p = plan(
@@ -194,12 +195,7 @@ class HMAController:
             p_weight=cfg.p_weight,
             min_prob=cfg.min_belief,
         )
-        if (
-            cfg.retraction == "mpc"
-            and touching
-            and len(self._buffer) >= cfg.min_steps
-            and hold_cost(belief.state_mean, cfg.mpc, cfg.p_weight) < p.cost
-        ):
+        if cfg.retraction == "mpc" and deciding and hold_cost(belief.state_mean, cfg.mpc, cfg.p_weight) < p.cost:
             return self._retract()
         self.plans.append(p)
         self._previous = p.action[:2].copy()

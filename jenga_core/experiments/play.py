@@ -205,6 +205,12 @@ class PlayRequest:
         }
 
 
+def player_for(model: str) -> Player:
+    """The player a model name asks for: ``oracle`` and ``exploration`` need no model; anything
+    else (``shipped``, a run id, a folder) is an HMA model."""
+    return "oracle" if model == ORACLE else "exploration" if model == "exploration" else "hma"
+
+
 def segmenter_factory(name: SegmenterName, weights: Path | None = None) -> Callable[[], Segmenter | None]:
     """What makes a game's segmenter (one per game: the learned one is not thread-safe): ``exact``
     (None: MuJoCo's masks), ``classical`` or ``segnet`` (its weights read from ``weights`` now, so

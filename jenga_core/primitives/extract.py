@@ -18,7 +18,7 @@ import numpy as np
 from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord
 from jenga_core.sim.blocks import BlockId, Position
 from jenga_core.sim.settle import SettleConfig, settle
-from jenga_core.sim.tower import TowerSim
+from jenga_core.sim.tower import BlockPose, TowerSim
 
 
 @dataclass(frozen=True)
@@ -217,15 +217,11 @@ def protrusion(sim: TowerSim, block: BlockId) -> float:
     moves it: measured along the block's present axis instead, a block pushed 34 mm straight
     out of a side slot could read under 30 mm (the side slot's offset projected on the
     turned axis)."""
-    index = block.index
-    ref_quat = sim.ref_quat[index]
-    w, x, y, z = ref_quat
-    ref_yaw = float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
-    axis = np.array([np.cos(ref_yaw), np.sin(ref_yaw), 0.0])
-    ref = sim.ref_pos[index]
-    travel = float((sim.block_pose(block).position - ref) @ axis)
-    far_end_at_rest = float(ref @ axis) + sim.spec.block(block).length / 2
-    return travel + far_end_at_rest - _footprint_half(sim)
+    slot_yaw = BlockPose(sim.ref_pos[block.index], sim.ref_quat[block.index]).yaw
+    axis = np.array([np.cos(slot_yaw), np.sin(slot_yaw), 0.0])
+    # the travel from the slot plus the far end's place in it: the centre along the slot's axis
+    far_end = float(sim.block_pose(block).position @ axis) + sim.spec.block(block).length / 2
+    return far_end - _footprint_half(sim)
 
 
 def _footprint_half(sim: TowerSim) -> float:

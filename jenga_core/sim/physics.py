@@ -65,8 +65,8 @@ class PhysicsConfig:
     sleep: bool = True
     """Let a resting tower sleep (MuJoCo's sleeping islands, ``mjENBL_SLEEP``) where the game waits
     for it to settle (``TowerSim.resting``): a sleeping tree is not integrated and its contacts are
-    not solved, so a tower at rest steps many times faster (``jenga bench sim``). Pushes, grasps and the tower left
-    alone (``jenga tower stats``' drift check) always run awake."""
+    not solved, so a tower at rest steps many times faster (``jenga bench sim``). Pushes, grasps
+    and the tower left alone (``jenga tower stats``' drift check) always run awake."""
     sleep_tolerance: float = 0.001
     """Speed (MuJoCo's units: m/s and rad/s of a tree's degrees of freedom) under which a tree may
     fall asleep (MuJoCo's default)."""

@@ -489,7 +489,7 @@ class TowerSim:
 
     def block_speeds(self) -> np.ndarray:
         """Each block's speed, shape (n_blocks,), m/s: its centre's linear speed plus its angular
-        speed times the radius of gyration (0.023 m), as :meth:`block_displacements` combines them."""
+        speed times the radius of gyration (0.023 m), a bound on the speed of any of its points."""
         vel = self.data.qvel[self._block_dofs]  # (n, 6): free joints, linear (world) then angular
         lin = np.linalg.norm(vel[:, :3], axis=1)
         ang = np.linalg.norm(vel[:, 3:], axis=1)

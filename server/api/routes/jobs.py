@@ -15,9 +15,8 @@ from pydantic_core import to_json
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
 from jenga_core.experiments.explore import Exploration, ExploreRequest
-from jenga_core.experiments.play import Games, Player, PlayRequest, games_summary, model_folder
+from jenga_core.experiments.play import Games, PlayRequest, games_summary, model_folder, player_for
 from jenga_core.experiments.train import Training, TrainRequest
-from jenga_core.game.oracle import ORACLE
 from server.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
 from server.jobs import Job, evaluation_summary, exploration_summary, training_summary
 from server.robot_play import robot_play_fields
@@ -76,7 +75,7 @@ def start_games(
     the filtered force), its camera images streamed to rerun; games are scored on the simulation."""
     session = sessions.get(body.session_id)
     robot = session.kind == "robot"
-    player: Player = "oracle" if body.model == ORACLE else "exploration" if body.model == "exploration" else "hma"
+    player = player_for(body.model)
     if player != "hma" and robot:
         raise HTTPException(400, f"the {player} player plays simulated towers on their true state: use a sim session")
     folder, model_run = model_folder(store, body.model, settings.shipped_model) if player == "hma" else (None, None)
