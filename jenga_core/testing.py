@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
-from jenga_core.models.protocol import DynamicsModel, StatePrediction
+from jenga_core.models.protocol import DynamicsModel, MeanPredictor, StatePrediction
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
 
@@ -197,9 +197,10 @@ def check_dynamics_model(
     unlabelled data if it uses concepts); predictions are finite with positive std, shape
     (n, 9); they depend on the concept and require it (if it uses concepts); ``sample`` has
     shape (n_samples, n, 9), its mean and spread agree with ``predict`` and a seeded generator
-    repeats it; a second fit gives the same predictions; save then load gives identical
-    predictions; loading a corrupt or truncated file raises ValueError; bad input shapes raise
-    ValueError. The model is fitted twice.
+    repeats it; a second fit gives the same predictions; ``predict_mean``, where the model has
+    it, agrees with ``predict``'s mean; save then load gives identical predictions; loading a
+    corrupt or truncated file raises ValueError; bad input shapes raise ValueError. The model
+    is fitted twice.
     """
     if data is None:
         data = synthetic_transitions(np.random.default_rng(seed))
@@ -253,7 +254,23 @@ def _check_predict(model: DynamicsModel, case: _Case) -> StatePrediction:
     single = _check_prediction(model, model.predict(one.states, one.actions, one.concepts), 1, "predict of 1 row")
     if not np.allclose(single.mean, pred.mean[:1], rtol=1e-9, atol=1e-12):
         raise _fail(model, "predict of one row differs from the same row predicted in a batch")
+    if isinstance(model, MeanPredictor):
+        _check_mean(model, case, pred)
     return pred
+
+
+MEAN_TOLERANCE = 1e-3
+"""How far ``predict_mean`` may be from ``predict``'s mean, in predictive standard deviations
+(float32 arithmetic is about 1e-6 of them)."""
+
+
+def _check_mean(model: MeanPredictor, case: _Case, pred: StatePrediction) -> None:
+    mean = np.asarray(model.predict_mean(case.states, case.actions, case.concepts))
+    if mean.shape != (case.n, STATE_DIM):
+        raise _fail(model, f"predict_mean has shape {mean.shape}, expected {(case.n, STATE_DIM)}")
+    gap = float(np.max(np.abs(mean - pred.mean) / pred.std))
+    if not gap <= MEAN_TOLERANCE:
+        raise _fail(model, f"predict_mean is {gap:.3g} predictive stds from predict's mean (at most {MEAN_TOLERANCE})")
 
 
 def _check_concepts(model: DynamicsModel, case: _Case, pred: StatePrediction) -> None:

@@ -3,8 +3,9 @@
 The paper ran OpenAI's PPO on the state vector ``s_t`` with the supplement's reward, updating
 the policy every 150 samples ("shorter training cycles did not yield convergent policies"), on
 a new random tower each run. Here: stable-baselines3's PPO with an ``MlpPolicy`` on the CPU,
-``n_steps = 150`` and SB3's defaults otherwise, except ``batch_size = 75`` (SB3's 64 does not
-divide 150; 75 is the nearest divisor, two minibatches an epoch). Two fixed transformations
+``n_steps = 150`` samples an update (75 from each of two environments stepped together, an SB3
+vector environment) and SB3's defaults otherwise, except ``batch_size = 75`` (SB3's 64 does
+not divide 150; 75 is the nearest divisor, two minibatches an epoch). Two fixed transformations
 sit between the environment and the network, as SB3 recommends: each state field divided by
 a fixed scale (:data:`OBSERVATION_SCALE`, so that millimetres and newtons are both of order 1)
 and the action rescaled to [-1, 1].
@@ -36,6 +37,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import ActorCriticPolicy
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from jenga_core.baselines.ppo_env import JengaPushEnv, JengaPushEnvConfig, action_bounds
 from jenga_core.models.model_file import read_model_file, write_model_file
@@ -58,7 +60,10 @@ class PPOConfig:
 
     env: JengaPushEnvConfig = field(default_factory=JengaPushEnvConfig)
     n_steps: int = 150
-    """Samples per policy update (the paper's 150)."""
+    """Samples per policy update (the paper's 150), over all environments."""
+    n_envs: int = 2
+    """Environments stepped together (an SB3 vector environment, one process): each update
+    gathers ``n_steps / n_envs`` samples from each, so the policy runs on batches of ``n_envs``."""
     batch_size: int = 75
     n_epochs: int = 10
     learning_rate: float = 3e-4
@@ -77,6 +82,8 @@ class PPOConfig:
     def __post_init__(self) -> None:
         if self.n_steps < 2:
             raise ValueError(f"PPOConfig.n_steps must be >= 2, got {self.n_steps}")
+        if self.n_envs < 1 or self.n_steps % self.n_envs:
+            raise ValueError(f"PPOConfig.n_envs must be >= 1 and divide n_steps {self.n_steps}, got {self.n_envs}")
         if self.batch_size < 2:
             raise ValueError(f"PPOConfig.batch_size must be >= 2, got {self.batch_size}")
         if len(self.observation_scale) != STATE_DIM or min(self.observation_scale) <= 0:
@@ -124,29 +131,32 @@ class _Progress(BaseCallback):
 
 
 def learn_ppo(
-    env: gym.Env[np.ndarray, np.ndarray],
+    make_env: Callable[[], gym.Env[np.ndarray, np.ndarray]],
     config: PPOConfig,
     samples: int,
     seed: int,
     progress: ProgressCallback | None = None,
 ) -> tuple[ActorCriticPolicy, int]:
-    """Train SB3's PPO (``MlpPolicy``, CPU) on any Box-in, Box-out ``env`` for ``samples``
-    steps with ``config``'s hyper-parameters (its ``env`` and scaling are not used here).
+    """Train SB3's PPO (``MlpPolicy``, CPU) on ``config.n_envs`` copies of any Box-in, Box-out
+    environment ``make_env()`` (SB3 seeds copy ``i`` with ``seed + i``) for ``samples`` steps
+    in all, with ``config``'s hyper-parameters (its ``env`` and scaling are not used here).
     Returns the trained actor-critic and the samples it used.
 
     SB3 always completes a rollout, so ``samples`` is rounded up to a whole number of updates;
-    a budget under ``n_steps`` makes one update on exactly ``samples`` steps. ``env`` is
-    closed at the end.
+    a budget under ``n_steps`` makes one update on ``samples`` steps (rounded up to a multiple
+    of ``n_envs``). The environments are closed at the end.
     """
     if samples < 2:
         raise ValueError(f"PPO needs at least 2 samples, got {samples}")
-    n_steps = min(config.n_steps, samples)
+    n_envs = config.n_envs
+    n_steps = -(-min(config.n_steps, samples) // n_envs)
+    env = DummyVecEnv([make_env] * n_envs)
     model = PPO(
         "MlpPolicy",
         env,
         learning_rate=config.learning_rate,
         n_steps=n_steps,
-        batch_size=min(config.batch_size, n_steps),
+        batch_size=min(config.batch_size, n_steps * n_envs),
         n_epochs=config.n_epochs,
         gamma=config.gamma,
         gae_lambda=config.gae_lambda,
@@ -177,7 +187,7 @@ def train_ppo(
     retract is a step too), seeded by ``seed`` (``config.seed`` when None)."""
     seed = config.seed if seed is None else seed
     config = replace(config, seed=seed)
-    actor, used = learn_ppo(training_env(config), config, samples, seed, progress)
+    actor, used = learn_ppo(lambda: training_env(config), config, samples, seed, progress)
     return PPOPolicy(actor, config, trained_samples=used)
 
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.game.exploration import ExplorationConfig
-from jenga_core.models.protocol import DynamicsModel
+from jenga_core.models.protocol import DynamicsModel, mean_predictor
 from jenga_core.primitives.extract import ExtractConfig
 from jenga_core.primitives.push import PushConfig, PushObservation
 from jenga_core.primitives.records import ACTION_DIM, ACTION_FIELDS, STATE_DIM, STATE_FIELDS
@@ -165,8 +165,9 @@ def rollout_fixed(
     s = np.broadcast_to(np.asarray(state, dtype=float).reshape(STATE_DIM), (n, STATE_DIM)).copy()
     codes = None if concept is None else np.full(n, int(concept))
     out = np.empty((n, h, STATE_DIM))
+    mean_of = mean_predictor(model)
     for t in range(h):
-        s = model.predict(s, _actions(sequences[:, t]), codes).mean
+        s = mean_of(s, _actions(sequences[:, t]), codes)
         out[:, t] = s
     return out
 
@@ -225,9 +226,10 @@ def rollout_concepts(
     codes = np.repeat(hyp, n)
     states = np.empty((m, n, h, STATE_DIM))
     no_move = np.empty((n, h))
+    mean_of = mean_predictor(model)
+    acts = np.tile(_actions(sequences.reshape(n * h, 2)).reshape(n, h, ACTION_DIM), (m, 1, 1))
     for t in range(h):
-        acts = np.tile(_actions(sequences[:, t]), (m, 1))
-        mean = model.predict(s, acts, codes).mean
+        mean = mean_of(s, acts[:, t], codes)
         delta = (mean - s).reshape(m, n, 1, STATE_DIM)
         r = delta - t_delta  # (hypothesis, n, concept, 9)
         logb += -0.5 * (np.sum(r * r / t_var, axis=-1) + t_norm)  # 2 pi cancels

@@ -10,6 +10,7 @@ concepts (the baselines) ignore the argument. Every model passes
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, Self, runtime_checkable
@@ -80,3 +81,22 @@ class DynamicsModel(Protocol):
     def load(cls, path: Path) -> Self:
         """Read a model written by :meth:`save`; raises ValueError on a corrupt or foreign file."""
         ...
+
+
+@runtime_checkable
+class MeanPredictor(Protocol):
+    """An optional capability of a dynamics model: the predictive mean alone, faster than
+    :meth:`DynamicsModel.predict` (the MPC rolls out the mean of hundreds of rows a decision).
+    :func:`jenga_core.testing.check_dynamics_model` checks that it agrees with ``predict``."""
+
+    def predict_mean(self, states: np.ndarray, actions: np.ndarray, concepts: np.ndarray | None = None) -> np.ndarray:
+        """The mean of :meth:`DynamicsModel.predict` (n, 9), to within float32 rounding."""
+        ...
+
+
+def mean_predictor(model: DynamicsModel) -> Callable[[np.ndarray, np.ndarray, np.ndarray | None], np.ndarray]:
+    """The function ``(states, actions, concepts) -> mean of s_{t+1}`` (n, 9) of ``model``: its
+    :class:`MeanPredictor` path when it has one, else ``predict(...).mean``."""
+    if isinstance(model, MeanPredictor):
+        return model.predict_mean
+    return lambda states, actions, concepts: model.predict(states, actions, concepts).mean

@@ -259,7 +259,7 @@ def _mean_return(act: Any, episodes: int, seed: int) -> float:
 def test_ppo_learns_to_push_the_toy_block_out() -> None:
     rng = np.random.default_rng(0)
     random_return = _mean_return(lambda _: rng.uniform(-1, 1, 3), 200, 0)
-    actor, used = learn_ppo(ToyPush(), PPOConfig(), samples=3000, seed=0)
+    actor, used = learn_ppo(ToyPush, PPOConfig(), samples=3000, seed=0)
     learned = _mean_return(lambda obs: actor.predict(obs, deterministic=True)[0], 20, 100)
     assert used == 3000  # 20 updates of 150 samples
     assert random_return < 0.5
@@ -268,19 +268,19 @@ def test_ppo_learns_to_push_the_toy_block_out() -> None:
 
 def test_training_is_deterministic_for_a_seed() -> None:
     probes = np.array([[0.0, 0.0], [0.5, 0.3], [0.9, 0.8]], dtype=np.float32)
-    a, _ = learn_ppo(ToyPush(), PPOConfig(), samples=300, seed=5)
-    b, _ = learn_ppo(ToyPush(), PPOConfig(), samples=300, seed=5)
-    c, _ = learn_ppo(ToyPush(), PPOConfig(), samples=300, seed=6)
+    a, _ = learn_ppo(ToyPush, PPOConfig(), samples=300, seed=5)
+    b, _ = learn_ppo(ToyPush, PPOConfig(), samples=300, seed=5)
+    c, _ = learn_ppo(ToyPush, PPOConfig(), samples=300, seed=6)
     act = [m.predict(probes, deterministic=True)[0] for m in (a, b, c)]
     assert np.array_equal(act[0], act[1])
     assert not np.allclose(act[0], act[2])
 
 
 def test_small_budget_makes_one_update_on_exactly_its_samples() -> None:
-    _, used = learn_ppo(ToyPush(), PPOConfig(), samples=30, seed=0)
+    _, used = learn_ppo(ToyPush, PPOConfig(), samples=30, seed=0)
     assert used == 30
     with pytest.raises(ValueError):
-        learn_ppo(ToyPush(), PPOConfig(), samples=1, seed=0)
+        learn_ppo(ToyPush, PPOConfig(), samples=1, seed=0)
 
 
 # -- the trained policy ---------------------------------------------------------------------------
@@ -290,7 +290,7 @@ def test_small_budget_makes_one_update_on_exactly_its_samples() -> None:
 def policy() -> PPOPolicy:
     progress: list[tuple[int, int]] = []
     trained = train_ppo(PPOConfig(env=SMALL), samples=150, seed=1, progress=lambda d, t: progress.append((d, t)))
-    assert progress[-1] == (150, 150) and len(progress) == 150
+    assert progress[-1] == (150, 150) and len(progress) == 75  # two environments a step
     return trained
 
 
