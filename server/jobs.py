@@ -504,7 +504,9 @@ def evaluation_summary(result: Any) -> dict[str, Any]:
     curve, cells = result
     return {
         "expected_max": curve.expected_max,
+        "oracle_max": curve.oracle_max,
         "samples_to_90": curve.samples_to_90,
+        "samples_to_90_oracle": curve.samples_to_90_oracle,
         "points": [asdict(p) for p in curve.points],
         "cells": len(cells),
     }

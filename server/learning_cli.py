@@ -327,7 +327,7 @@ def cmd_bench_control(args: argparse.Namespace) -> int:
         _emit_json(asdict(result))
         return 0
     print(f"jenga bench control: {result.decisions} decisions (exact inference + MPC), one thread")
-    print(f"  {result.decisions_per_second:8.1f} decisions/s  (target >= 50; the paper's loop ran at 0.5 Hz)")
+    print(f"  {result.decisions_per_second:8.1f} decisions/s  (target >= 500; the paper's loop ran at 0.5 Hz)")
     print(f"  inference {result.inference_ms:6.2f} ms, MPC {result.mpc_ms:6.2f} ms a decision")
     print(
         f"  MPC: {result.samples} sequences x {result.horizon} steps,"
@@ -397,7 +397,7 @@ def cmd_table1(args: argparse.Namespace) -> int:
 
 
 def add_bench_commands(bench: Any) -> None:
-    p = bench.add_parser("evaluate", help="learning-curve cells per minute on 1 and 2 workers; a full curve's time")
+    p = bench.add_parser("evaluate", help="learning-curve cells per hour on 1 and 2 workers; the full grid's hours")
     p.add_argument("--budget", type=_positive_int, default=100)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench_evaluate)
@@ -423,8 +423,13 @@ def add_bench_commands(bench: Any) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     _prepare_gl()
+    from jenga_core.experiments.cells import parse_cell
     from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
 
+    if args.nice:
+        os.nice(args.nice)
+    if args.assemble is not None:
+        return _assemble(args)
     if args.resume is not None:
         if args.methods or args.attempts is not None or args.seed is not None or args.preset is not None:
             raise SystemExit(
@@ -433,6 +438,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return _resume_evaluation(args)
     args.preset = args.preset or "full"
     config = PRESETS[args.preset]
+    only = None
+    if args.cell is not None:
+        try:
+            only = parse_cell(args.cell)
+        except ValueError as exc:
+            raise SystemExit(f"jenga: --cell: {exc}") from exc
     changes: dict[str, Any] = {}
     if args.methods:
         changes["methods"] = tuple(args.methods)
@@ -442,15 +453,54 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         changes["seed"] = args.seed
     try:
         config = replace(config, **changes)
-        request = EvaluateRequest(config, args.preset, args.workers, args.ray_address or get_settings().ray_address)
+        cells = None if args.cells is None else str(args.cells.resolve())
+        ray = args.ray_address or get_settings().ray_address
+        request = EvaluateRequest(config, args.preset, args.workers, ray, cells=cells, only=only)
     except ValueError as exc:
         raise SystemExit(f"jenga: {exc}") from exc
     settings = get_settings()
     store = open_store()
     evaluation = Evaluation(store, settings.database, request, settings.data_dir / "evaluations")
     run_id = evaluation.open(code_version=code_version())
-    print(f"run {run_id}: learning curve, preset {args.preset}, methods {config.methods}", file=sys.stderr)
+    what = f"cell {args.cell}" if only else f"learning curve, methods {config.methods}"
+    where = f", cells in {cells}" if cells else ""
+    print(f"run {run_id}: {what}, preset {args.preset}{where}", file=sys.stderr)
     return _run_evaluation(args, evaluation, run_id)
+
+
+def _assemble(args: argparse.Namespace) -> int:
+    from jenga_core.experiments.assemble import assemble
+    from jenga_core.experiments.cells import CellFolderError
+
+    try:
+        result = assemble(args.assemble, partial=args.partial)
+    except CellFolderError as exc:
+        raise SystemExit(f"jenga: --assemble: {exc}") from exc
+    curve = result.curve
+    doc = {
+        "folder": str(args.assemble),
+        "preset": result.preset,
+        "fingerprint": result.fingerprint,
+        "cells": result.cells,
+        "missing": len(result.missing),
+        "expected_max": curve.expected_max,
+        "oracle_max": curve.oracle_max,
+        "samples_to_90_oracle": curve.samples_to_90_oracle,
+        "points": [asdict(p) for p in curve.points],
+        "files": {k: str(v) for k, v in result.files.items()},
+    }
+    if args.json:
+        _emit_json(doc)
+        return 0
+    state = "complete" if not result.missing else f"partial, {len(result.missing)} cells missing"
+    print(f"{args.assemble}: {result.cells} cells ({state}); {result.fingerprint}")
+    print(f"  ceilings: expected maximum {curve.expected_max:.2f}, oracle {curve.oracle_max:.2f}")
+    for p in curve.points:
+        interval = f"[{p.ci_low:5.2f}, {p.ci_high:5.2f}]"
+        print(f"  {p.method:12s} {p.budget:7d} samples  {p.mean:5.2f}  {interval}  n={p.attempts}")
+    for name, path in result.files.items():
+        print(f"  {name}: {path}")
+    return 0
 
 
 def _resume_evaluation(args: argparse.Namespace) -> int:
@@ -483,13 +533,17 @@ def _run_evaluation(args: argparse.Namespace, evaluation: Evaluation, run_id: in
         curve, results = evaluation.run(monitor)
     finally:
         monitor.close()
+    if evaluation.checked is not None:
+        return _report_cell(args, evaluation)
     figures = evaluation.figures
     shown = {name: str(path) for name, path in figures.files.items()} if figures else {}
     left_out = figures.skipped if figures else {}
     doc = {
         "run_id": run_id,
         "expected_max": curve.expected_max,
+        "oracle_max": curve.oracle_max,
         "samples_to_90": curve.samples_to_90,
+        "samples_to_90_oracle": curve.samples_to_90_oracle,
         "points": [asdict(p) for p in curve.points],
         "cells": len(results),
         "csv": str(settings.data_dir / "evaluations" / f"run-{run_id}" / "curve.csv"),
@@ -513,6 +567,28 @@ def _run_evaluation(args: argparse.Namespace, evaluation: Evaluation, run_id: in
     return 0
 
 
+def _report_cell(args: argparse.Namespace, evaluation: Evaluation) -> int:
+    """The one cell of ``--cell``: its document, and whether it matches the folder's."""
+    assert evaluation.checked is not None
+    stored, fresh = evaluation.checked
+    if fresh is None:
+        raise SystemExit("jenga: the cell did not run")
+    doc = fresh.to_json()
+    if stored is not None:
+        doc["matches_committed"] = stored.scores == fresh.scores
+        doc["committed_scores"] = list(stored.scores)
+    if args.json:
+        _emit_json(doc)
+    else:
+        print(f"cell {fresh.name}: scores {list(fresh.scores)} (mean {fresh.score:.2f}), {fresh.seconds:.0f} s")
+        print(f"  expected maximum {list(fresh.expected_max)}, placed {list(fresh.placed)}")
+        print(f"  terminations {list(fresh.terminations)}; {fresh.fingerprint}")
+        if stored is not None:
+            same = "the same" if stored.scores == fresh.scores else "NOT the same"
+            print(f"  the folder's document: scores {list(stored.scores)}: {same}")
+    return 0 if stored is None or stored.scores == fresh.scores else 1
+
+
 def cmd_bench_evaluate(args: argparse.Namespace) -> int:
     _prepare_gl()
 
@@ -527,7 +603,7 @@ def cmd_bench_evaluate(args: argparse.Namespace) -> int:
     for rate in result.rates:
         print(
             f"  {rate.workers} worker(s): {rate.cells} cells in {rate.wall_s:.0f} s"
-            f" = {rate.cells_per_minute:.2f} cells/min"
+            f" = {rate.cells_per_hour:.0f} cells/h"
         )
     for method, fit in result.fit_seconds.items():
         print(f"  {method:12s} fit {fit:6.1f} s, play {result.play_seconds[method]:6.1f} s a tower")
@@ -535,7 +611,33 @@ def cmd_bench_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_science(args: argparse.Namespace) -> int:
+    """The science version and its digest (what ``tests/jenga_core/test_science.py`` holds it to)."""
+    _prepare_gl()
+    import mujoco
+    from threadpoolctl import threadpool_limits
+
+    from jenga_core.science import science_digest
+
+    with threadpool_limits(limits=1):
+        digest = science_digest()
+    if args.json:
+        _emit_json(digest.to_json())
+        return 0
+    print(f"science version {digest.science_version} (MuJoCo {mujoco.__version__})")
+    for part, values in digest.parts.items():
+        shown = ", ".join(f"{k} {v}" for k, v in values.items() if not isinstance(v, list))
+        print(f"  {part}: {shown}")
+    print("  (--json for the whole digest)")
+    return 0
+
+
 def add_commands(sub: Any) -> None:
+    p = sub.add_parser(
+        "science", help="the science version and the digest of a short fixed exploration, fit and game"
+    )
+    p.add_argument("--json", action="store_true", help="print the whole digest as one JSON object")
+    p.set_defaults(func=cmd_science)
     p = sub.add_parser("evaluate", help="the learning curve (Fig. 2B): every method against sample budgets")
     p.add_argument("--preset", choices=["ci", "full"], default=None, help="default full")
     p.add_argument(
@@ -546,6 +648,19 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--workers", type=_positive_int, default=2, help="worker processes (one core each)")
     p.add_argument("--ray-address", default=None, help="run the cells on this Ray cluster (e.g. auto)")
+    p.add_argument(
+        "--cells",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="a cell folder (e.g. data/evaluations/full): run only the cells it lacks, writing each as it ends",
+    )
+    p.add_argument(
+        "--cell", default=None, metavar="METHOD:BUDGET:ATTEMPT", help="run this one cell alone (e.g. hma:100:3)"
+    )
+    p.add_argument("--assemble", type=Path, default=None, metavar="DIR", help="write a cell folder's curve and README")
+    p.add_argument("--partial", action="store_true", help="with --assemble: draw the curve of the cells there so far")
+    p.add_argument("--nice", type=int, default=0, help="lower this process's priority by N (os.nice), workers too")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_evaluate)
 

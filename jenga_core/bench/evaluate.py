@@ -1,5 +1,5 @@
-"""``jenga bench evaluate``: learning-curve cells per minute on 1 and 2 workers, and what a full
-curve costs at that rate."""
+"""``jenga bench evaluate``: learning-curve cells per hour on 1 and 2 workers, and the hours the
+full grid needs at those costs."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ class WorkerRate:
     workers: int
     cells: int
     wall_s: float
-    cells_per_minute: float
+    cells_per_hour: float
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def bench_evaluate(
         with CellPool(workers) as pool:
             results: list[CellResult] = list(pool.run(run_cell, calls, lambda: False))
         wall = time.perf_counter() - t0
-        rates.append(WorkerRate(workers, len(results), wall, 60.0 * len(results) / wall))
+        rates.append(WorkerRate(workers, len(results), wall, 3600.0 * len(results) / wall))
         for r in results:
             fit[r.cell.method].append(r.fit_seconds)
             play[r.cell.method].append(r.play_seconds)

@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 from sqlalchemy import update
 
+from jenga_core.experiments.cells import Ceiling, CellDocument
 from jenga_core.experiments.evaluate import (
+    CURVE_COLUMNS,
     PRESETS,
-    Cell,
     CellPool,
-    CellResult,
     EvaluateConfig,
     EvaluateRequest,
     Evaluation,
@@ -53,8 +53,11 @@ def test_bad_configs_are_refused() -> None:
         EvaluateConfig(attempts=0)
 
 
-def _result(method: str, budget: int, attempt: int, scores: tuple[int, ...]) -> CellResult:
-    return CellResult(Cell(method, budget, attempt, 0, None), 0, scores, 0.0, 0.0)
+def _result(method: str, budget: int, attempt: int, scores: tuple[int, ...]) -> CellDocument:
+    n = len(scores)
+    return CellDocument(
+        method, budget, attempt, scores, (10,) * n, scores, ("all_explored",) * n, budget, 1.0, 0.5, "fp", "c"
+    )
 
 
 def test_the_summary_has_intervals_and_the_samples_to_90_percent() -> None:
@@ -65,12 +68,16 @@ def test_the_summary_has_intervals_and_the_samples_to_90_percent() -> None:
         _result("mixture", 10, 0, (1, 1)), _result("mixture", 10, 1, (3, 3)),
         _result("mixture", 1000, 0, (9, 9)), _result("mixture", 1000, 1, (9, 10)),
     ]  # fmt: skip
-    curve = summarise(results, [10, 10], config)
+    curve = summarise(results, config, Ceiling((1, 2), (10, 10), (9, 11), "fp"))
     hma = curve.of("hma")
     assert [p.budget for p in hma] == [10, 100] and hma[0].mean == pytest.approx(6.0)
     assert hma[0].ci_low < 6.0 < hma[0].ci_high
-    assert curve.expected_max == 10.0
+    assert curve.expected_max == 10.0 and curve.oracle_max == 10.0
     assert curve.samples_to_90 == {"hma": 100, "mixture": 1000}
+    assert summarise(results, config, Ceiling((1, 2), (12, 12), (6, 7), "fp")).samples_to_90_oracle == {
+        "hma": 10,
+        "mixture": 1000,
+    }
 
 
 def test_an_evaluation_records_its_curve_children_csv_and_png(tmp_path: Path) -> None:
@@ -96,7 +103,9 @@ def test_an_evaluation_records_its_curve_children_csv_and_png(tmp_path: Path) ->
     (game,) = results
     assert HMAModel.load(run_model_folder(store, game.game_run)).concepts.clusters
     rows = list(csv.DictReader((tmp_path / "evaluations" / f"run-{run_id}" / "curve.csv").open()))
-    assert [(r["method"], r["budget"], r["attempt"]) for r in rows] == [("hma", "12", "0"), ("hma", "12", "mean")]
+    assert tuple(rows[0]) == CURVE_COLUMNS
+    assert [(r["method"], r["budget"], r["attempts"]) for r in rows] == [("hma", "12", "1")]
+    assert float(rows[0]["fraction_of_max"]) == pytest.approx(curve.of("hma")[0].mean / curve.expected_max)
     assert (tmp_path / "evaluations" / f"run-{run_id}" / "curve.png").stat().st_size > 1000
 
     # the same cell on the worker pool gives the same scores as in this process
