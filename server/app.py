@@ -9,6 +9,7 @@ runs close as cancelled), sessions closed, viewers and database closed.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import AsyncExitStack, asynccontextmanager
@@ -19,6 +20,8 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from jenga_core.experiments.assemble import import_curve
+from jenga_core.experiments.cells import CellFolderError
 from jenga_core.inference.belief import ConceptInference
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.hma import HMAModel
@@ -42,6 +45,17 @@ VERSION = "0.2.0"
 log = logging.getLogger(__name__)
 
 
+def _import_shipped_curve(store: TrialStore, settings: Settings) -> None:
+    """The shipped learning curve as an evaluation run, the first time this lab sees it."""
+    try:
+        run_id = import_curve(store, settings.shipped_curve, code_version())
+    except (CellFolderError, OSError) as exc:
+        log.warning("the shipped learning curve in %s was not imported: %s", settings.shipped_curve, exc)
+        return
+    if run_id is not None:
+        log.info("imported the shipped learning curve as evaluation run %d", run_id)
+
+
 def create_app(settings: Settings) -> FastAPI:
     """The app over ``settings`` (read once, by the caller)."""
 
@@ -50,6 +64,7 @@ def create_app(settings: Settings) -> FastAPI:
         async with AsyncExitStack() as stack:
             store = TrialStore.open(settings.database)
             stack.callback(store.close)
+            await asyncio.to_thread(_import_shipped_curve, store, settings)
             sinks: list[LiveSink] = []
             app.state.viser_url = app.state.rerun_url = app.state.rerun_base = None
             app.state.viewer_upstreams = {}

@@ -602,8 +602,7 @@ def cmd_bench_evaluate(args: argparse.Namespace) -> int:
     print(f"jenga bench evaluate: one cell per method, {result.budget} samples, whole games on 1 test tower")
     for rate in result.rates:
         print(
-            f"  {rate.workers} worker(s): {rate.cells} cells in {rate.wall_s:.0f} s"
-            f" = {rate.cells_per_hour:.0f} cells/h"
+            f"  {rate.workers} worker(s): {rate.cells} cells in {rate.wall_s:.0f} s = {rate.cells_per_hour:.0f} cells/h"
         )
     for method, fit in result.fit_seconds.items():
         print(f"  {method:12s} fit {fit:6.1f} s, play {result.play_seconds[method]:6.1f} s a tower")
@@ -632,12 +631,13 @@ def cmd_science(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_commands(sub: Any) -> None:
-    p = sub.add_parser(
-        "science", help="the science version and the digest of a short fixed exploration, fit and game"
-    )
+def _add_science(sub: Any) -> None:
+    p = sub.add_parser("science", help="the science version and the digest of a short fixed exploration, fit and game")
     p.add_argument("--json", action="store_true", help="print the whole digest as one JSON object")
     p.set_defaults(func=cmd_science)
+
+
+def _add_evaluate(sub: Any) -> None:
     p = sub.add_parser("evaluate", help="the learning curve (Fig. 2B): every method against sample budgets")
     p.add_argument("--preset", choices=["ci", "full"], default=None, help="default full")
     p.add_argument(
@@ -663,6 +663,11 @@ def add_commands(sub: Any) -> None:
     p.add_argument("--nice", type=int, default=0, help="lower this process's priority by N (os.nice), workers too")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_evaluate)
+
+
+def add_commands(sub: Any) -> None:
+    _add_science(sub)
+    _add_evaluate(sub)
 
     p = sub.add_parser("concepts", help="learn concepts from exploration: consistency and Fig. 3")
     p.add_argument("--runs", type=int, nargs="*", default=None, help="exploration run ids (default: all finished)")

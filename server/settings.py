@@ -64,6 +64,9 @@ class Settings(BaseSettings):
     """``JENGA_FRONTEND_DIR``: the dashboard's files, served at ``/``."""
     shipped_model: Path = Field(default=Path(__file__).resolve().parent.parent / "data" / "models" / "hma-default")
     """``JENGA_SHIPPED_MODEL``: the small trained HMA model the lab ships (``--model shipped``)."""
+    shipped_curve: Path = Field(default=Path(__file__).resolve().parent.parent / "data" / "evaluations" / "full")
+    """``JENGA_SHIPPED_CURVE``: the learning curve's cell folder the lab ships; a lab imports its
+    curve as an evaluation run on start (once a fingerprint and cell count)."""
     perception_weights: Path = Field(
         default=Path(__file__).resolve().parent.parent / "data" / "perception" / "segnet.npz"
     )

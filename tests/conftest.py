@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Labs under test start on an empty trial database: the shipped learning curve is imported only
+# where a test asks for it (tests/server/test_shipped_curve.py).
+os.environ.setdefault("JENGA_SHIPPED_CURVE", os.devnull)
 
 from collections.abc import Iterator
 from dataclasses import dataclass

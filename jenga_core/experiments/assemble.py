@@ -1,6 +1,7 @@
 """A cell folder's learning curve (:mod:`jenga_core.experiments.cells`): once every cell of the
 grid has its document, ``curve.csv``, ``curve.png`` and a ``README.md`` with the paper's
-comparison, from the documents alone (no database), refusing documents of mixed fingerprints."""
+comparison, from the documents alone (no database), refusing documents of mixed fingerprints;
+and the folder's curve imported into a trial database as an evaluation run."""
 
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from jenga_core.experiments.evaluate import (
     write_csv,
 )
 from jenga_core.store.files import write_text
+from jenga_core.store.schema import RunKind, StepKind
+from jenga_core.store.store import TrialStore
 
 
 @dataclass(frozen=True)
@@ -146,3 +149,48 @@ def _point(p: CurvePoint | None) -> str:
     if not math.isfinite(p.ci_low):
         return f"{p.mean:.2f} (1 attempt)"
     return f"{p.mean:.2f} [{p.ci_low:.2f}, {p.ci_high:.2f}]"
+
+
+SHIPPED_COMMAND = "evaluate/shipped"
+"""The ``command`` parameter of an evaluation run imported from a cell folder."""
+
+
+def import_curve(store: TrialStore, root: Path, code_version: str = "unknown") -> int | None:
+    """Record the cell folder ``root``'s curve (complete or not) as a finished evaluation run, so
+    the dashboard shows it beside a user's own: metrics ``score/<method>`` at step = budget,
+    ``expected_max`` and ``oracle_max``, and the folder's ``curve.png``, ``curve.csv`` and
+    ``README.md`` as artifacts when it has them. Returns the run's id; None when the folder has
+    no cells, or a run of this folder with the same fingerprint and cells exists already (so a
+    lab imports it once, and again when the folder gains cells)."""
+    folder = CellFolder(root)
+    grid = folder.grid()
+    ceiling = folder.ceiling()
+    docs = folder.cells()
+    if grid is None or not docs:
+        return None
+    fp, config = str(grid["fingerprint"]), EvaluateConfig.from_json(dict(grid["config"]))
+    docs = [d for d in docs if d.fingerprint == fp]
+    keys = grid_keys(config)
+    params = {
+        "command": SHIPPED_COMMAND,
+        "folder": str(Path(root).resolve()),
+        "fingerprint": fp,
+        "cells": len(docs),
+    }
+    if store.list_runs(kind=RunKind.EVALUATION, params=params, limit=1):
+        return None
+    params |= {"preset": grid.get("preset"), "grid_cells": len(keys), "config": grid["config"]}
+    run_id = store.open_run(RunKind.EVALUATION, params, seed=config.seed, code_version=code_version)
+    with store.closing(run_id):
+        curve = summarise(docs, config, ceiling if ceiling is not None and ceiling.fingerprint == fp else None)
+        for p in curve.points:
+            store.log_metric(run_id, f"score/{p.method}", p.mean, p.budget, StepKind.ITERATION)
+        for name, value in (("expected_max", curve.expected_max), ("oracle_max", curve.oracle_max)):
+            if math.isfinite(value):
+                store.log_metric(run_id, name, value, 0, StepKind.ITERATION)
+        shown = (("evaluation/png", "curve.png"), ("evaluation/csv", "curve.csv"), ("evaluation/readme", "README.md"))
+        for kind, name in shown:
+            path = Path(root) / name
+            if path.is_file():
+                store.add_model_artifact(run_id, kind, path, {"cells": len(docs)})
+    return run_id

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -131,3 +132,33 @@ def test_play_with_the_oracle_as_player_and_as_ceiling(lab: Path) -> None:
     assert explored["fraction_of_oracle"] == explored["scores"][0] / 2  # type: ignore[index]
     refused = run_jenga(["play", "--model", "oracle", "--robot"], lab)
     assert refused.returncode != 0 and "simulated towers" in refused.stderr
+
+
+def test_evaluate_fills_a_cell_folder_checks_a_cell_and_assembles_it(tmp_path: Path) -> None:
+    cells = tmp_path / "cells"
+    grid = ["evaluate", "--preset", "ci", "--methods", "mixture", "--attempts", "1", "--cells", str(cells)]
+    proc = run_jenga([*grid, "--json"], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    names = sorted(p.name for p in (cells / "cells").iterdir())
+    assert names == ["mixture-10-0.json", "mixture-100-0.json", "mixture-30-0.json"]
+    again = one_json_object(run_jenga([*grid, "--json"], tmp_path).stdout)
+    points = again["points"]
+    assert again["cells"] == 0 and isinstance(points, list)  # nothing left to run: the folder's curve
+    assert [p["budget"] for p in points] == [10, 30, 100]
+
+    committed = json.loads((cells / "cells" / "mixture-30-0.json").read_text())
+    one = ["evaluate", "--preset", "ci", "--cell", "mixture:30:0", "--cells", str(cells)]
+    check = run_jenga([*one, "--json"], tmp_path)
+    assert check.returncode == 0, check.stderr
+    doc = one_json_object(check.stdout)
+    assert doc["matches_committed"] is True and doc["scores"] == committed["scores"]
+    assert doc["fingerprint"] == committed["fingerprint"]
+    (cells / "cells" / "mixture-30-0.json").write_text(json.dumps({**committed, "scores": [99]}))
+    tampered = run_jenga(one, tmp_path)
+    assert tampered.returncode == 1 and "NOT the same" in tampered.stdout
+
+    assembled = one_json_object(run_jenga(["evaluate", "--assemble", str(cells), "--json"], tmp_path).stdout)
+    assert assembled["cells"] == 3 and assembled["missing"] == 0
+    assert (cells / "README.md").is_file() and (cells / "curve.png").is_file() and (cells / "curve.csv").is_file()
+    bad = run_jenga(["evaluate", "--preset", "ci", "--cell", "mixture:30"], tmp_path)
+    assert bad.returncode != 0 and "method:budget:attempt" in bad.stderr
