@@ -14,6 +14,7 @@ import asyncio
 import datetime as dt
 import logging
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -29,7 +30,7 @@ from jenga_core.primitives.records import STATE_FIELDS
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store import schema as db
 from jenga_core.store.schema import SessionKind
-from jenga_core.store.store import RunCancelled, TrialStore
+from jenga_core.store.store import RunCancelled, StoreError, TrialStore
 from server.live.events import LiveSink, SampleEvent
 from server.memory import release_freed_memory
 from server.sessions import Session
@@ -38,7 +39,11 @@ log = logging.getLogger(__name__)
 
 _FX, _FY, _QX, _P = (STATE_FIELDS.index(n) for n in ("f_x", "f_y", "q_x", "p"))
 CONCEPT_NAMES = tuple(c.label for c in Concept)
-TERMINAL = ("finished", "failed", "cancelled")
+TERMINAL = ("finished", "failed", "cancelled", "interrupted")
+LAB_STOPPED = "the lab stopped"
+"""The error of a run that was going when the lab stopped (SIGTERM, Ctrl-C): ``interrupted``."""
+PROGRESS_EVERY = 5.0
+"""Seconds between two progress documents a job keeps as its run's result while it runs."""
 RECORDING_KIND = "rerun/recording"
 """The artifact kind of a run's .rrd file."""
 
@@ -98,6 +103,8 @@ class Job:
         """Push steps streamed so far."""
         self.first_sample = threading.Event()
         self.cancel_requested = threading.Event()
+        self.lab_stopping = False
+        """Set when the lab stops: the job ends ``interrupted``, not ``cancelled``."""
         self.ended = threading.Event()
         self.future: Future[None] | None = None
         self._events: deque[dict[str, Any]] = deque(maxlen=max_events)
@@ -250,11 +257,19 @@ class JobMonitor:
     the job's stream, the session's live state and the live viewers."""
 
     def __init__(
-        self, job: Job, sink: LiveSink, session: Session | None, watcher: ConceptInference | None = None
+        self,
+        job: Job,
+        sink: LiveSink,
+        session: Session | None,
+        watcher: ConceptInference | None = None,
+        store: TrialStore | None = None,
     ) -> None:
         self.job = job
         self.sink = sink
         self.session = session
+        self.store = store
+        """Where the job's progress is kept as its run's result while it runs (None: not kept)."""
+        self._kept = time.monotonic()
         self.samples = 0
         self.watcher = None if watcher is None else OnlineBelief(watcher)
         """Where the experiment infers nothing (exploration), the belief a model would hold,
@@ -267,6 +282,14 @@ class JobMonitor:
     def advanced(self, n: int = 1) -> None:
         self.job.done += n
         self.job.emit("progress", {"done": self.job.done, "total": self.job.total, "unit": self.job.unit})
+        now = time.monotonic()
+        if self.store is not None and self.job.run_id is not None and now - self._kept >= PROGRESS_EVERY:
+            self._kept = now
+            progress = {"done": self.job.done, "total": self.job.total, "unit": self.job.unit}
+            try:
+                self.store.record_result(self.job.run_id, {"progress": progress, "samples_streamed": self.samples})
+            except StoreError:
+                log.exception("keeping the progress of run %s", self.job.run_id)
 
     def watch(self, sim: TowerSim) -> None:
         if self.session is not None:
@@ -429,7 +452,7 @@ class JobManager:
 
     def _execute(self, job: Job, experiment: Experiment, summarise: Summarise, session: Session | None) -> None:
         watcher = self.watcher() if job.kind == "exploration" and session is not None else None
-        monitor = JobMonitor(job, self.sink, session, watcher)
+        monitor = JobMonitor(job, self.sink, session, watcher, self.store)
         job.started_at = dt.datetime.now(dt.UTC)
         try:
             if job.cancel_requested.is_set():
@@ -439,8 +462,10 @@ class JobManager:
             result = experiment.run(monitor)
             job.result = summarise(result)
             job.status = "finished"
+            if job.run_id is not None:
+                self.store.record_result(job.run_id, job.result)
         except RunCancelled as exc:
-            job.status, job.error = "cancelled", str(exc)
+            job.status, job.error = ("interrupted", LAB_STOPPED) if job.lab_stopping else ("cancelled", str(exc))
         except Exception as exc:
             log.exception("job %s failed", job.id)
             job.status, job.error = "failed", f"{type(exc).__name__}: {exc}"
@@ -452,7 +477,10 @@ class JobManager:
         run_id = job.run_id
         if run_id is not None:
             try:
-                if self.store.get_run(run_id).status == db.RunStatus.RUNNING:  # it ended before it ran
+                recorded = self.store.get_run(run_id).status
+                if job.status == "interrupted" and recorded != db.RunStatus.INTERRUPTED:
+                    self.store.close_run(run_id, db.RunStatus.INTERRUPTED, LAB_STOPPED)
+                elif recorded == db.RunStatus.RUNNING:  # it ended before it ran
                     status = db.RunStatus.CANCELLED if job.status == "cancelled" else db.RunStatus.FAILED
                     self.store.close_run(run_id, status, job.error)
             except Exception:
@@ -481,7 +509,10 @@ class JobManager:
         return job
 
     def cancel_all(self, timeout: float = 30.0) -> None:
+        """Stop every job because the lab stops: their runs close ``interrupted`` ("the lab
+        stopped"), not ``cancelled`` (a user's cancel), with what they recorded kept."""
         for job in self.list():
+            job.lab_stopping = True
             self.cancel(job.id)
         for job in self.list():
             if job.future is not None and not job.ended.wait(timeout):

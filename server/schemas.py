@@ -51,14 +51,48 @@ class RunOut(BaseModel):
     ended_at: Timestamp | None
     params: dict[str, Any]
     error: str | None
+    summary: dict[str, float] = Field(default_factory=dict, description="the run's summary metrics")
+    result: dict[str, Any] | None = Field(
+        default=None, description="what the run found (its result document); in GET /runs/{id} only"
+    )
 
 
 class RunPage(BaseModel):
-    """A page of runs, in the order asked for."""
+    """A page of runs, in the order asked for, and how many runs the filters match."""
 
     runs: list[RunOut]
     limit: int
     offset: int
+    total: int = Field(description="runs matching the filters, over all pages")
+
+
+class RunGroup(BaseModel):
+    """Runs sharing one value of a parameter: a summary metric's mean and 95% interval."""
+
+    value: Any
+    runs: int
+    with_metric: int = Field(description="runs of the group that have the metric")
+    mean: float | None
+    ci_low: float | None
+    ci_high: float | None
+
+
+class RunGroups(BaseModel):
+    by: str
+    metric: str
+    groups: list[RunGroup]
+
+
+class PushBeliefsOut(BaseModel):
+    """The belief over the concepts after each step of one push (Fig. 5)."""
+
+    push_id: int
+    layer: int
+    position: int
+    end: str
+    concepts: list[str]
+    steps: list[int]
+    probabilities: list[list[float]]
 
 
 class MetricPoint(BaseModel):
@@ -175,7 +209,7 @@ class LiveState(BaseModel):
 
 # -- jobs ----------------------------------------------------------------------------------
 JobKind = Literal["exploration", "training", "games", "evaluation"]
-JobStatus = Literal["queued", "running", "finished", "failed", "cancelled"]
+JobStatus = Literal["queued", "running", "finished", "failed", "cancelled", "interrupted"]
 
 
 class ExplorationCreate(BaseModel):

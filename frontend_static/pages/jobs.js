@@ -6,7 +6,7 @@ import { h, fill, pill, duration, when, table, card, errorBox } from "../dom.js"
 import { schemaForm } from "../forms.js";
 
 const POLL_MS = 1500;
-const TERMINAL = new Set(["finished", "failed", "cancelled"]);
+const TERMINAL = new Set(["finished", "failed", "cancelled", "interrupted"]);
 
 function progressCell(j) {
   const p = j.progress;

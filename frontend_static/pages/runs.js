@@ -69,7 +69,7 @@ export function render(root, route, lab) {
   const state = readQuery(route.query);
   const go = (changes) => lab.navigate(toHash({ ...state, ...changes }));
   const kinds = lab.schemas.enumValues("RunKind", ["exploration", "training", "game", "evaluation"]);
-  const statuses = lab.schemas.enumValues("RunStatus", ["queued", "running", "finished", "failed", "cancelled"]);
+  const statuses = lab.schemas.enumValues("RunStatus", ["queued", "running", "finished", "failed", "cancelled", "interrupted"]);
 
   const select = (testid, value, options, onchange) =>
     h(

@@ -9,7 +9,7 @@ import { BeliefBars, PushTrace } from "../charts.js";
 import { JobStream } from "../live.js";
 
 const POLL_MS = 1000;
-const TERMINAL = new Set(["finished", "failed", "cancelled"]);
+const TERMINAL = new Set(["finished", "failed", "cancelled", "interrupted"]);
 
 /** An embedded viewer (viser, rerun) with a hide/show switch: a hidden viewer's frame is
  * removed (no rendering, no connection), and the choice is remembered in this browser. */

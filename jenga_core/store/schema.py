@@ -223,3 +223,27 @@ class Metric(Base):
     step: Mapped[int] = mapped_column(Integer)
     step_kind: Mapped[StepKind] = mapped_column(_enum(StepKind))
     time: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class RunResult(Base):
+    """What a run found, as one document (a game series' scores and Table 1 counts, a training's
+    concepts and final ELBO, an evaluation's curve): written as the run goes and at its end, so
+    it outlasts the process that ran it."""
+
+    __tablename__ = "run_results"
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
+    document: Mapped[dict[str, Any]]
+    updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
+
+
+class RunSummary(Base):
+    """A run's summary metrics, one number a key (``score_mean``, ``fraction_of_max``,
+    ``samples``, ``pushes``, ``wall_s``, ``elbo``, ...): what the runs table sorts and groups by."""
+
+    __tablename__ = "run_summaries"
+    __table_args__ = (Index("ix_run_summaries_key_value", "key", "value"),)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
+    key: Mapped[str] = mapped_column(String(200), primary_key=True)
+    value: Mapped[float] = mapped_column(Float)

@@ -9,6 +9,7 @@ the push in flight. Bad input raises :class:`StoreError` before anything is writ
 from __future__ import annotations
 
 import datetime as dt
+import enum
 import gc
 import hashlib
 import json
@@ -19,13 +20,13 @@ import sqlite3
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, select, update
+from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, or_, select, update
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
@@ -42,6 +43,7 @@ from jenga_core.primitives.records import (
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.engine import checkpoint, current_revision, head_revision, make_engine, upgrade
+from jenga_core.store.summaries import document_summary, recorded_summaries
 
 _F8 = np.dtype("<f8")
 SAMPLE_VECTORS: dict[str, int] = {
@@ -102,6 +104,24 @@ class UnknownRunError(StoreError, LookupError):
     pass
 
 
+class RunInUseError(StoreError):
+    """A run that other runs depend on was asked to be deleted without ``force``."""
+
+    def __init__(self, run_id: int, dependents: list[int]) -> None:
+        shown = ", ".join(str(d) for d in dependents[:20]) + (" ..." if len(dependents) > 20 else "")
+        super().__init__(f"run {run_id} is used by runs {shown}: delete with force to delete it anyway")
+        self.run_id = run_id
+        self.dependents = dependents
+
+
+DEPENDENCY_PARAMS = ("model_run", "exploration_runs", "evaluation_run", "pool_run")
+"""Parameters that name the runs a run depends on."""
+
+RUN_SORTS = ("id", "kind", "status", "created_at", "ended_at")
+"""Run columns :meth:`TrialStore.list_runs` sorts by (besides ``summary.<key>``)."""
+SUMMARY_PREFIX = "summary."
+
+
 @dataclass(frozen=True)
 class TowerOutcome:
     """One tower of a run: its pushes and extractions in order (records without samples)."""
@@ -125,6 +145,24 @@ class RunInfo:
     ended_at: dt.datetime | None
     params: dict[str, Any]
     error: str | None
+    summary: dict[str, float] = field(default_factory=dict)
+    """The run's summary metrics (:mod:`jenga_core.store.summaries`)."""
+    result: dict[str, Any] | None = None
+    """What the run found (its result document); read by :meth:`TrialStore.get_run` only."""
+
+
+@dataclass(frozen=True)
+class PushBeliefs:
+    """The belief over ``concepts`` after each listed ``steps`` of one push:
+    ``probabilities`` (len(steps), len(concepts)), rows summing to one."""
+
+    push_id: int
+    layer: int
+    position: int
+    end: str
+    concepts: tuple[str, ...]
+    steps: list[int]
+    probabilities: list[list[float]]
 
 
 @dataclass(frozen=True)
@@ -181,6 +219,44 @@ def _sha256(path: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
+
+
+def _plain(value: Any) -> Any:
+    """``value`` as plain JSON: NumPy numbers as numbers, NaN and infinities as null (JSON has
+    none), tuples as lists, paths and enums as strings."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, Path | enum.Enum):
+        return str(value.value if isinstance(value, enum.Enum) else value)
+    raise StoreError(f"a result holds {type(value).__name__} {value!r}, which is not JSON")
+
+
+def _ordering(sort: str | None, descending: bool, newest_first: bool) -> list[Any]:
+    """ORDER BY clauses of :meth:`TrialStore.list_runs` (see there); runs without the sorted
+    value come last, ties by id."""
+    if sort is None:
+        order = db.Run.created_at.desc() if newest_first else db.Run.created_at.asc()
+        return [order, db.Run.id.desc() if newest_first else db.Run.id.asc()]
+    if sort.startswith(SUMMARY_PREFIX):
+        column: Any = (
+            select(db.RunSummary.value)
+            .where(db.RunSummary.run_id == db.Run.id, db.RunSummary.key == sort.removeprefix(SUMMARY_PREFIX))
+            .scalar_subquery()
+        )
+    elif sort in RUN_SORTS:
+        column = getattr(db.Run, sort)
+    else:
+        raise StoreError(f"runs sort by one of {', '.join(RUN_SORTS)} or summary.<key>, got {sort!r}")
+    tie = db.Run.id.desc() if descending else db.Run.id.asc()
+    return [column.is_(None), column.desc() if descending else column.asc(), tie]
 
 
 def _param_text(value: Any) -> str:
@@ -309,6 +385,9 @@ class TrialStore:
             run.status = status
             run.ended_at = db.utcnow()
             run.error = error
+            s.flush()
+            kept = s.get(db.RunResult, run_id)
+            self._refresh_summary(s, run_id, None if kept is None else kept.document)
         # folding the log back is housekeeping: a disk too full for it leaves the log (a later
         # checkpoint folds it), the run is closed either way
         with suppress(StoreUnavailable), self._write:
@@ -466,14 +545,32 @@ class TrialStore:
             s.flush()
             return row.id
 
-    def delete_run(self, run_id: int) -> None:
+    def dependents(self, run_id: int) -> list[int]:
+        """The runs that use run ``run_id``: games that played its model (``model_run``),
+        trainings that learnt from it (``exploration_runs``), an evaluation's pools and cells
+        (``evaluation_run``, ``pool_run``); ascending."""
+        refs = select(db.Param.run_id, db.Param.value).where(db.Param.key.in_(DEPENDENCY_PARAMS))
+        found = set()
+        with Session(self.engine) as s:
+            for user, text in s.execute(refs):
+                value = json.loads(text)
+                if value == run_id or (isinstance(value, list) and run_id in value):
+                    found.add(int(user))
+        found.discard(run_id)
+        return sorted(found)
+
+    def delete_run(self, run_id: int, *, force: bool = False) -> None:
         """Delete a run that is not running, with everything it recorded, in one transaction
-        (its model files on disk are left alone)."""
+        (its model files on disk are left alone). A run other runs use
+        (:meth:`dependents`) raises :class:`RunInUseError` unless ``force``."""
+        if not force and (users := self.dependents(run_id)):
+            raise RunInUseError(run_id, users)
         with self._write, Session(self.engine) as s, s.begin():
             run = self._require_run(s, run_id)
             if run.status in (db.RunStatus.RUNNING, db.RunStatus.QUEUED):
                 raise StoreError(f"run {run_id} is {run.status.value}: cancel it before deleting it")
-            for table in (db.Belief, db.Metric, db.ModelArtifact, db.Game, db.Sample, db.Extraction, db.Push):
+            tables = (db.RunSummary, db.RunResult, db.Belief, db.Metric, db.ModelArtifact, db.Game, db.Sample)
+            for table in (*tables, db.Extraction, db.Push):
                 s.execute(delete(table).where(table.run_id == run_id))
             s.execute(delete(db.Tower).where(db.Tower.run_id == run_id))
             s.delete(run)
@@ -551,9 +648,72 @@ class TrialStore:
             )
 
     # -- reading ------------------------------------------------------------------------
-    def get_run(self, run_id: int) -> RunInfo:
+    def push_beliefs(self, run_id: int) -> list[PushBeliefs]:
+        """The beliefs recorded along each push of the run (the paper's Fig. 5 for every push),
+        pushes in recorded order; pushes without beliefs are left out."""
+        q = (
+            select(db.Push.id, db.Push.layer, db.Push.position, db.Push.end, db.Sample.step, db.Belief)
+            .join(db.Sample, db.Sample.id == db.Belief.sample_id)
+            .join(db.Push, db.Push.id == db.Sample.push_id)
+            .where(db.Belief.run_id == run_id)
+            .order_by(db.Push.id, db.Sample.step, db.Belief.id)
+        )
+        found: dict[int, PushBeliefs] = {}
         with Session(self.engine) as s:
-            return self._info(s, self._require_run(s, run_id))
+            self._require_run(s, run_id)
+            for push_id, layer, position, end, step, belief in s.execute(q):
+                entry = found.get(push_id)
+                if entry is None:
+                    names = tuple(str(n) for n in belief.concepts.get("names", []))
+                    entry = found[push_id] = PushBeliefs(push_id, layer, position, end, names, [], [])
+                entry.steps.append(int(step))
+                entry.probabilities.append(np.frombuffer(belief.probabilities, dtype=_F8).tolist())
+        return list(found.values())
+
+    def get_run(self, run_id: int) -> RunInfo:
+        """The run, with its summary and its result document."""
+        with Session(self.engine) as s:
+            info = self._info(s, self._require_run(s, run_id))
+            row = s.get(db.RunResult, run_id)
+            return replace(info, result=None if row is None else dict(row.document))
+
+    def record_result(self, run_id: int, document: Mapping[str, Any]) -> None:
+        """Keep ``document`` as what run ``run_id`` found (replacing what was kept) and refresh
+        its summary: the numbers its rows give, and the numbers at the top of ``document``.
+        Written as a run goes and at its end, so the result outlasts the lab that ran it."""
+        doc = _plain(dict(document))
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id)
+            row = s.get(db.RunResult, run_id)
+            if row is None:
+                s.add(db.RunResult(run_id=run_id, document=doc))
+            else:
+                row.document, row.updated_at = doc, db.utcnow()
+            self._refresh_summary(s, run_id, doc)
+
+    def _refresh_summary(self, s: Session, run_id: int, document: Mapping[str, Any] | None) -> None:
+        summary = recorded_summaries(s.connection(), [run_id]).get(run_id, {})
+        if document is not None:
+            summary |= document_summary(document)
+        s.execute(delete(db.RunSummary).where(db.RunSummary.run_id == run_id))
+        if summary:
+            s.execute(insert(db.RunSummary), [{"run_id": run_id, "key": k, "value": v} for k, v in summary.items()])
+
+    def summary_keys(self, kind: db.RunKind | None = None) -> list[str]:
+        """The summary metrics any run (of ``kind``) has, sorted: the columns the runs table offers."""
+        q = select(db.RunSummary.key).distinct().order_by(db.RunSummary.key)
+        if kind is not None:
+            q = q.join(db.Run, db.Run.id == db.RunSummary.run_id).where(db.Run.kind == db.RunKind(kind))
+        with Session(self.engine) as s:
+            return [str(k) for k in s.scalars(q)]
+
+    def _summaries(self, s: Session, run_ids: Sequence[int]) -> dict[int, dict[str, float]]:
+        out: dict[int, dict[str, float]] = {}
+        if run_ids:
+            q = select(db.RunSummary.run_id, db.RunSummary.key, db.RunSummary.value)
+            for run_id, key, value in s.execute(q.where(db.RunSummary.run_id.in_(list(run_ids)))):
+                out.setdefault(int(run_id), {})[str(key)] = float(value)
+        return out
 
     def list_runs(
         self,
@@ -566,13 +726,57 @@ class TrialStore:
         newest_first: bool = True,
         limit: int = 50,
         offset: int = 0,
+        sort: str | None = None,
+        descending: bool = True,
     ) -> list[RunInfo]:
-        """Runs filtered by kind, status, parameter values (equality) and creation time,
-        ordered by creation time and paged."""
+        """Runs filtered by kind, status, parameter values and creation time, ordered and paged.
+
+        ``params`` maps a key to the value it must equal; a dotted key (``config.max_pushes``)
+        reads into a parameter's JSON value. Runs come by creation time (``newest_first``), or
+        by ``sort``: a run column (``id``, ``kind``, ``status``, ``created_at``, ``ended_at``) or
+        ``summary.<key>`` (runs without that summary last), ``descending`` or not."""
         if limit < 1 or offset < 0:
             raise StoreError(f"limit must be >= 1 and offset >= 0, got {limit} and {offset}")
         q = select(db.Run)
-        conds = []
+        conds = self._run_conditions(kind, status, params, since, until)
+        if conds:
+            q = q.where(and_(*conds))
+        q = q.order_by(*_ordering(sort, descending, newest_first))
+        q = q.limit(limit).offset(offset)
+        with Session(self.engine) as s:
+            runs = list(s.scalars(q))
+            ids = [r.id for r in runs]
+            params_by_run = self._params(s, ids)
+            summaries = self._summaries(s, ids)
+            names = {int(i): str(n) for i, n in s.execute(select(db.Experiment.id, db.Experiment.name))}
+            return [self._info(s, r, params_by_run.get(r.id, {}), names, summaries.get(r.id, {})) for r in runs]
+
+    def count_runs(
+        self,
+        *,
+        kind: db.RunKind | None = None,
+        status: db.RunStatus | None = None,
+        params: Mapping[str, Any] | None = None,
+        since: dt.datetime | None = None,
+        until: dt.datetime | None = None,
+    ) -> int:
+        """How many runs :meth:`list_runs` would page through with these filters."""
+        q = select(func.count()).select_from(db.Run)
+        conds = self._run_conditions(kind, status, params, since, until)
+        if conds:
+            q = q.where(and_(*conds))
+        with Session(self.engine) as s:
+            return int(s.scalar(q) or 0)
+
+    def _run_conditions(
+        self,
+        kind: db.RunKind | None,
+        status: db.RunStatus | None,
+        params: Mapping[str, Any] | None,
+        since: dt.datetime | None,
+        until: dt.datetime | None,
+    ) -> list[Any]:
+        conds: list[Any] = []
         if kind is not None:
             conds.append(db.Run.kind == db.RunKind(kind))
         if status is not None:
@@ -582,17 +786,24 @@ class TrialStore:
         if until is not None:
             conds.append(db.Run.created_at < until)
         for key, value in (params or {}).items():
-            sub = select(db.Param.run_id).where(db.Param.key == key, db.Param.value == _param_text(value))
-            conds.append(db.Run.id.in_(sub))
-        if conds:
-            q = q.where(and_(*conds))
-        order = db.Run.created_at.desc() if newest_first else db.Run.created_at.asc()
-        q = q.order_by(order, db.Run.id.desc() if newest_first else db.Run.id.asc()).limit(limit).offset(offset)
-        with Session(self.engine) as s:
-            runs = list(s.scalars(q))
-            params_by_run = self._params(s, [r.id for r in runs])
-            names = {int(i): str(n) for i, n in s.execute(select(db.Experiment.id, db.Experiment.name))}
-            return [self._info(s, r, params_by_run.get(r.id, {}), names) for r in runs]
+            exact = and_(db.Param.key == key, db.Param.value == _param_text(value))
+            head, dot, path = key.partition(".")
+            match = exact if not dot else or_(exact, and_(db.Param.key == head, self._json_equals(path, value)))
+            conds.append(db.Run.id.in_(select(db.Param.run_id).where(match)))
+        return conds
+
+    def _json_equals(self, path: str, value: Any) -> Any:
+        """SQL: the parameter's JSON value at the dotted ``path`` equals ``value``."""
+        if self.engine.dialect.name != "sqlite":
+            raise StoreError("filters into a parameter's JSON (a dotted key) need SQLite")
+        if not all(part.isidentifier() for part in path.split(".")):
+            raise StoreError(f"a parameter path is names joined by dots, got {path!r}")
+        at = func.json_extract(db.Param.value, "$." + path)
+        if isinstance(value, bool):
+            return at == int(value)
+        if isinstance(value, int | float | str):
+            return at == value
+        return func.json(at) == func.json(_param_text(value))
 
     def count_samples(self, run_id: int) -> int:
         with Session(self.engine) as s:
@@ -800,6 +1011,7 @@ class TrialStore:
         run: db.Run,
         params: dict[str, Any] | None = None,
         names: dict[int, str] | None = None,
+        summary: dict[str, float] | None = None,
     ) -> RunInfo:
         if params is None:
             params = self._params(s, [run.id]).get(run.id, {})
@@ -817,4 +1029,5 @@ class TrialStore:
             ended_at=run.ended_at,
             params=params,
             error=run.error,
+            summary=summary if summary is not None else self._summaries(s, [run.id]).get(run.id, {}),
         )

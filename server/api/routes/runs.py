@@ -9,6 +9,7 @@ import json
 import math
 import re
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -16,6 +17,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import BeforeValidator, Field
 
+from jenga_core.experiments.play import mean_ci95
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
 from jenga_core.store.store import StoreError, UnknownRunError
@@ -30,7 +32,10 @@ from server.schemas import (
     MetricHistory,
     MetricPoint,
     OffsetQuery,
+    PushBeliefsOut,
     ReplayOut,
+    RunGroup,
+    RunGroups,
     RunOut,
     RunPage,
     SamplePage,
@@ -62,34 +67,100 @@ def _param(text: str) -> tuple[str, object]:
         return key, raw
 
 
+RunSort = Annotated[
+    str,
+    Field(
+        pattern=r"^(id|kind|status|created_at|ended_at|summary\.[A-Za-z0-9_./-]{1,190})$",
+        description="a run column (id, kind, status, created_at, ended_at) or summary.<key>",
+    ),
+]
+ParamQuery = Annotated[
+    list[ParamFilter] | None,
+    Query(description="KEY=VALUE (VALUE as JSON, else a string); a dotted KEY reads into a parameter; repeatable"),
+]
+
+
 @router.get("", response_model=RunPage)
 def list_runs(
     store: StoreDep,
     *,
     kind: db.RunKind | None = None,
     status: db.RunStatus | None = None,
-    param: Annotated[
-        list[ParamFilter] | None, Query(description="KEY=VALUE (VALUE as JSON, else a string); repeatable")
-    ] = None,
+    param: ParamQuery = None,
     since: Moment | None = None,
     until: Moment | None = None,
     order: Literal["newest", "oldest"] = "newest",
+    sort: RunSort | None = None,
+    descending: bool = True,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: OffsetQuery = 0,
 ) -> RunPage:
-    """Runs filtered by kind, status, parameter values and creation time, newest first by default."""
+    """Runs filtered by kind, status, parameter values (``config.max_pushes=8`` reads into a
+    parameter) and creation time; newest first by default, or sorted by a column or a summary
+    metric (``sort=summary.score_mean``; runs without it last). ``total`` counts every match."""
     params = dict(_param(p) for p in param or [])
-    runs = store.list_runs(
-        kind=kind,
-        status=status,
-        params=params,
-        since=since,
-        until=until,
-        newest_first=order == "newest",
-        limit=limit,
-        offset=offset,
-    )
-    return RunPage(runs=[RunOut.model_validate(r) for r in runs], limit=limit, offset=offset)
+    filters: dict[str, Any] = {"kind": kind, "status": status, "params": params, "since": since, "until": until}
+    try:
+        runs = store.list_runs(
+            **filters, newest_first=order == "newest", sort=sort, descending=descending, limit=limit, offset=offset
+        )
+        total = store.count_runs(**filters)
+    except StoreError as exc:
+        raise HTTPException(422, str(exc)) from exc
+    return RunPage(runs=[RunOut.model_validate(r) for r in runs], limit=limit, offset=offset, total=total)
+
+
+@router.get("/groups", response_model=RunGroups)
+def group_runs(
+    store: StoreDep,
+    *,
+    by: Annotated[str, Query(min_length=1, max_length=200, description="a parameter (dotted: into it) or seed")],
+    metric: Annotated[str, Query(pattern=r"^summary\.[A-Za-z0-9_./-]{1,190}$", description="summary.<key>")],
+    kind: db.RunKind | None = None,
+    status: db.RunStatus | None = None,
+    param: ParamQuery = None,
+) -> RunGroups:
+    """The matching runs grouped by one parameter's value: per group the runs, and the mean of a
+    summary metric with its 95% interval (Student t; none under two runs)."""
+    params = dict(_param(p) for p in param or [])
+    try:
+        runs = store.list_runs(kind=kind, status=status, params=params, limit=GROUP_LIMIT)
+    except StoreError as exc:
+        raise HTTPException(422, str(exc)) from exc
+    key = metric.removeprefix("summary.")
+    groups: dict[str, tuple[Any, list[float], int]] = {}
+    for run in runs:
+        value = run.seed if by == "seed" else _lookup(run.params, by)
+        label = json.dumps(value, sort_keys=True)
+        _, values, n = groups.get(label, (value, [], 0))
+        if key in run.summary:
+            values.append(run.summary[key])
+        groups[label] = (value, values, n + 1)
+    out = []
+    for value, values, n in sorted(groups.values(), key=lambda g: json.dumps(g[0], sort_keys=True)):
+        mean, lo, hi = mean_ci95(values)
+        interval = {"ci_low": _finite(lo), "ci_high": _finite(hi)}
+        out.append(RunGroup(value=value, runs=n, with_metric=len(values), mean=_finite(mean), **interval))
+    return RunGroups(by=by, metric=metric, groups=out)
+
+
+GROUP_LIMIT = 10_000
+"""Runs a grouping reads at most."""
+
+
+def _lookup(params: dict[str, Any], dotted: str) -> Any:
+    """The value at a dotted key: a parameter itself, else into its JSON value; None if absent."""
+    if dotted in params:
+        return params[dotted]
+    head, _, path = dotted.partition(".")
+    value: Any = params.get(head)
+    for part in path.split(".") if path else []:
+        value = value.get(part) if isinstance(value, dict) else None
+    return value
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
 
 
 @router.get("/{run_id}", response_model=RunOut, responses=_NOT_FOUND)
@@ -227,15 +298,30 @@ def get_extractions(store: StoreDep, run_id: IdPath) -> list[ExtractionOut]:
     ]
 
 
+@router.get("/{run_id}/beliefs", response_model=list[PushBeliefsOut], responses=_NOT_FOUND)
+def get_beliefs(store: StoreDep, run_id: IdPath) -> list[PushBeliefsOut]:
+    """The belief over the concepts along each push of the run (the paper's Fig. 5, every push)."""
+    return [PushBeliefsOut.model_validate(asdict(b)) for b in store.push_beliefs(run_id)]
+
+
 @router.delete(
     "/{run_id}",
     status_code=204,
-    responses={**_NOT_FOUND, 409: {"model": ErrorOut, "description": "the run is still running"}},
+    responses={
+        **_NOT_FOUND,
+        409: {"model": ErrorOut, "description": "the run is still running, or other runs use it (without force)"},
+    },
 )
-def delete_run(store: StoreDep, run_id: IdPath) -> Response:
-    """Delete a finished, failed, cancelled or interrupted run and all it recorded."""
+def delete_run(
+    store: StoreDep,
+    run_id: IdPath,
+    force: Annotated[bool, Query(description="delete it even if other runs use it")] = False,
+) -> Response:
+    """Delete a finished, failed, cancelled or interrupted run and all it recorded. A run other
+    runs use (a training whose model games played, an exploration a training learnt from)
+    answers 409 naming them, unless ``force``."""
     try:
-        store.delete_run(run_id)
+        store.delete_run(run_id, force=force)
     except UnknownRunError as exc:
         raise HTTPException(404, str(exc)) from exc
     except StoreError as exc:
