@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -46,6 +47,9 @@ class ServerBench:
     rest_requests: int
     rest_p50_ms: float
     rest_p95_ms: float
+    rest_sorted_p50_ms: float
+    rest_sorted_p95_ms: float
+    """The run list sorted by a summary metric and filtered on a nested parameter (target: p95 20 ms)."""
     session_rates: list[SessionRate]
     full_rate_sessions: int
     """The most sessions whose every one kept ``full_rate_fraction`` of one session's rate."""
@@ -59,23 +63,39 @@ def bench_pose_latency(frames: int = 300, rate: float = 30.0) -> tuple[float, fl
     return r.p50, r.p95, r.max, r.frames, r.received
 
 
-def bench_rest(folder: Path, runs: int = 10_000, requests: int = 200) -> tuple[int, list[float]]:
-    """Latency (s) of ``GET /api/v1/runs`` pages (50 runs, with a kind filter every other
-    request) over HTTP against a server whose database holds ``runs`` runs."""
+def rest_client(url: str, runs: int, requests: int) -> tuple[list[float], list[float]]:
+    """The client of :func:`bench_rest`, in a process of its own (as a browser is): latencies (s)
+    of ``requests`` pages newest first (a kind filter every other one) and as many sorted by a
+    summary metric and filtered on a nested parameter."""
+    plain, sorted_ = [], []
+    with httpx.Client(base_url=url, timeout=30) as client:
+        client.get("/api/v1/runs").raise_for_status()  # warm
+        for i in range(requests):
+            params: dict[str, Any] = {"limit": 50, "offset": (i * 50) % runs} | ({"kind": "game"} if i % 2 else {})
+            t0 = time.perf_counter()
+            client.get("/api/v1/runs", params=params).raise_for_status()
+            plain.append(time.perf_counter() - t0)
+            params = {"limit": 50, "offset": 50 * (i % 10), "sort": "summary.score_mean"}
+            params["param"] = "config.max_pushes=8"
+            t0 = time.perf_counter()
+            client.get("/api/v1/runs", params=params).raise_for_status()
+            sorted_.append(time.perf_counter() - t0)
+    return plain, sorted_
+
+
+def bench_rest(folder: Path, runs: int = 10_000, requests: int = 200) -> tuple[int, list[float], list[float]]:
+    """Latencies (s) of ``GET /api/v1/runs`` pages of 50 runs over HTTP against a server whose
+    database holds ``runs`` runs, from a client process (:func:`rest_client`): newest first,
+    and sorted by a summary metric and filtered on a nested parameter (``sort=summary.score_mean``,
+    ``param=config.max_pushes=8``), each page with its total count."""
     settings = Settings(data_dir=folder, viewers=False)
     store = TrialStore.open(settings.database)
     fill_runs(store, runs)
-    total = len(store.list_runs(limit=runs + 10))
+    total = store.count_runs()
     store.close()
-    latencies = []
-    with serving(create_app(settings)) as url, httpx.Client(base_url=url, timeout=30) as client:
-        client.get("/api/v1/runs").raise_for_status()  # warm
-        for i in range(requests):
-            params = {"limit": 50, "offset": (i * 50) % runs} | ({"kind": "game"} if i % 2 else {})
-            t0 = time.perf_counter()
-            client.get("/api/v1/runs", params=params).raise_for_status()
-            latencies.append(time.perf_counter() - t0)
-    return total, latencies
+    with serving(create_app(settings)) as url, mp.get_context("spawn").Pool(1) as pool:
+        plain, sorted_ = pool.apply(rest_client, (url, runs, requests))
+    return total, plain, sorted_
 
 
 def bench_sessions(folder: Path, counts: tuple[int, ...] = (1, 2, 3), window_s: float = 20.0) -> list[SessionRate]:
@@ -113,7 +133,7 @@ def bench_sessions(folder: Path, counts: tuple[int, ...] = (1, 2, 3), window_s: 
 
 def bench_server(folder: Path, runs: int = 10_000, window_s: float = 20.0, fraction: float = 0.8) -> ServerBench:
     p50, p95, worst, frames, received = bench_pose_latency()
-    total, lat = bench_rest(folder / "rest", runs)
+    total, lat, sorted_lat = bench_rest(folder / "rest", runs)
     rates = bench_sessions(folder, window_s=window_s)
     single = float(np.mean(rates[0].samples_per_second))
     full = max((r.sessions for r in rates if min(r.samples_per_second) >= fraction * single), default=0)
@@ -127,6 +147,8 @@ def bench_server(folder: Path, runs: int = 10_000, window_s: float = 20.0, fract
         rest_requests=len(lat),
         rest_p50_ms=1000 * statistics.median(lat),
         rest_p95_ms=1000 * float(np.percentile(lat, 95)),
+        rest_sorted_p50_ms=1000 * statistics.median(sorted_lat),
+        rest_sorted_p95_ms=1000 * float(np.percentile(sorted_lat, 95)),
         session_rates=rates,
         full_rate_sessions=full,
         full_rate_fraction=fraction,

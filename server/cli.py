@@ -455,6 +455,10 @@ def cmd_bench_server(args: argparse.Namespace) -> int:
         f"  GET /api/v1/runs      p50 {result.rest_p50_ms:6.1f} ms  p95 {result.rest_p95_ms:6.1f} ms"
         f" over {result.runs_in_database} runs, {result.rest_requests} requests (target p95 < 20 ms)"
     )
+    print(
+        f"    sorted by a summary, filtered on config.max_pushes: p50 {result.rest_sorted_p50_ms:6.1f} ms"
+        f"  p95 {result.rest_sorted_p95_ms:6.1f} ms (target p95 <= 20 ms)"
+    )
     for rate in result.session_rates:
         each = ", ".join(f"{r:.1f}" for r in rate.samples_per_second)
         print(f"  {rate.sessions} session(s) side by side: {each} samples/s each over {rate.window_s:.0f} s")

@@ -63,12 +63,10 @@ export function render(root, route, lab) {
       fill(tableSlot, errorBox(err.message, "compare-error"));
       return;
     }
-    const [extractions, jobs] = await Promise.all([
-      Promise.all(runs.map((r) => api(`/runs/${r.id}/extractions`).catch(() => []))),
-      api("/jobs").catch(() => []),
-    ]);
+    const extractions = await Promise.all(runs.map((r) => api(`/runs/${r.id}/extractions`).catch(() => [])));
     if (stopped) return;
-    const results = runs.map((r) => jobs.find((j) => j.run_id === r.id)?.result ?? null);
+    // results and summaries are the runs' own, from the trial database (they outlast the jobs)
+    const results = runs.map((r) => r.result ?? null);
     const scores = extractions.map((ex, i) => (runs[i].kind === "game" ? scoresOf(ex) : null));
     const meanOf = (s) => (s && s.length ? s.reduce((a, [, v]) => a + v, 0) / s.length : null);
 
@@ -80,7 +78,9 @@ export function render(root, route, lab) {
       ["Scores per tower", (_, i) => (scores[i] ? scores[i].map(([, s]) => s).join(", ") : "—")],
       ["Expected max (mean)", (_, i) => show(results[i]?.expected_max_mean)],
       ["Fraction of max", (_, i) => show(results[i]?.fraction_of_max)],
-      ["Samples", (_, i) => show(results[i]?.samples)],
+      ["Samples", (_, i) => show(runs[i].summary?.samples ?? results[i]?.samples)],
+      ["Pushes", (_, i) => show(runs[i].summary?.pushes)],
+      ["Wall time (s)", (_, i) => show(runs[i].summary?.wall_s)],
       ["Samples to 90% of max", (_, i) => show(results[i]?.samples_to_90)],
     ];
     const flat = runs.map((r) => new Map(flatten(r.params)));

@@ -220,17 +220,21 @@ export function render(root, route, lab) {
   }
 
   async function drawJob(run, slot) {
+    // the result is the run's own, from the trial database: it outlasts the job and the lab
     try {
       const job = (await api("/jobs")).find((j) => j.run_id === run.id);
-      if (!job || !job.result) {
-        fill(slot, h("p", { class: "muted small" }, job ? `job ${job.id}: ${job.status}` : "the server no longer holds this run's job"));
+      const result = run.result || (job && job.result);
+      if (!result) {
+        const why = job ? `job ${job.id}: ${job.status}` : `${run.status}: no result recorded`;
+        fill(slot, h("p", { class: "muted small" }, why));
         return;
       }
-      const { table1, consistency, ...rest } = job.result;
+      const { table1, consistency, ...rest } = result;
       const rows = flatten(rest);
+      const where = job ? `job ${job.id} (${job.kind}), ${job.status}` : `recorded with run ${run.id}, ${run.status}`;
       fill(
         slot,
-        h("p", { class: "small muted" }, `job ${job.id} (${job.kind}), ${job.status}`),
+        h("p", { class: "small muted" }, where),
         table(
           [
             ["Result", ([k]) => h("code", {}, k)],

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import statistics
 import tempfile
 import time
@@ -112,7 +113,8 @@ def bench_store(
 
 
 def fill_runs(store: TrialStore, n: int) -> None:
-    """Bulk-create ``n`` runs with three parameters each (set-up, not measured)."""
+    """Bulk-create ``n`` runs with four parameters each (one a nested ``config``) and two summary
+    metrics (``score_mean``, ``samples``): set-up, not measured."""
     kinds, statuses = list(db.RunKind), list(db.RunStatus)
     now = db.utcnow()
     with Session(store.engine) as s, s.begin():
@@ -141,6 +143,24 @@ def fill_runs(store: TrialStore, n: int) -> None:
             [
                 {"run_id": first + i, "key": key, "value": value}
                 for i in range(n)
-                for key, value in (("towers", str(1 + i % 5)), ("seed", str(i)), ("command", '"explore"'))
+                for key, value in (
+                    ("towers", str(1 + i % 5)),
+                    ("seed", str(i)),
+                    ("command", '"explore"'),
+                    ("config", json.dumps({"max_pushes": 4 + i % 8, "inference": "window"})),
+                )
+            ],
+        )
+        s.execute(
+            insert(db.ParamLeaf),
+            [{"run_id": first + i, "path": "config.max_pushes", "value": str(4 + i % 8)} for i in range(n)]
+            + [{"run_id": first + i, "path": "config.inference", "value": '"window"'} for i in range(n)],
+        )
+        s.execute(
+            insert(db.RunSummary),
+            [
+                {"run_id": first + i, "key": key, "value": value}
+                for i in range(n)
+                for key, value in (("score_mean", float((7 * i) % 23)), ("samples", float(100 + i)))
             ],
         )

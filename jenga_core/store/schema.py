@@ -247,3 +247,15 @@ class RunSummary(Base):
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
     key: Mapped[str] = mapped_column(String(200), primary_key=True)
     value: Mapped[float] = mapped_column(Float)
+
+
+class ParamLeaf(Base):
+    """A value inside a run's parameter, at its dotted path (``config.max_pushes`` inside
+    ``config``), as JSON text: what a filter into a parameter matches, on an index."""
+
+    __tablename__ = "param_leaves"
+    __table_args__ = (Index("ix_param_leaves_path_value", "path", "value"),)
+
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"), primary_key=True)
+    path: Mapped[str] = mapped_column(String(400), primary_key=True)
+    value: Mapped[str] = mapped_column(String(2000))

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, or_, select, update
+from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, select, update
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
@@ -43,6 +43,7 @@ from jenga_core.primitives.records import (
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.engine import checkpoint, current_revision, head_revision, make_engine, upgrade
+from jenga_core.store.leaves import leaves
 from jenga_core.store.summaries import document_summary, recorded_summaries
 
 _F8 = np.dtype("<f8")
@@ -246,11 +247,7 @@ def _ordering(sort: str | None, descending: bool, newest_first: bool) -> list[An
         order = db.Run.created_at.desc() if newest_first else db.Run.created_at.asc()
         return [order, db.Run.id.desc() if newest_first else db.Run.id.asc()]
     if sort.startswith(SUMMARY_PREFIX):
-        column: Any = (
-            select(db.RunSummary.value)
-            .where(db.RunSummary.run_id == db.Run.id, db.RunSummary.key == sort.removeprefix(SUMMARY_PREFIX))
-            .scalar_subquery()
-        )
+        column: Any = db.RunSummary.value  # joined by list_runs
     elif sort in RUN_SORTS:
         column = getattr(db.Run, sort)
     else:
@@ -349,6 +346,7 @@ class TrialStore:
             s.add(run)
             s.flush()
             s.add_all(db.Param(run_id=run.id, key=k, value=v) for k, v in texts.items())
+            s.add_all(db.ParamLeaf(run_id=run.id, path=k, value=v) for k, v in leaves(params).items())
             return run.id
 
     def reopen_run(self, run_id: int) -> None:
@@ -374,7 +372,9 @@ class TrialStore:
             for key, text in texts.items():
                 if key in existing and existing[key] != text:
                     raise StoreError(f"run {run_id}: parameter {key!r} is {existing[key]}, it cannot change to {text}")
-            s.add_all(db.Param(run_id=run_id, key=k, value=v) for k, v in texts.items() if k not in existing)
+            added = {k: params[k] for k in params if str(k) not in existing}
+            s.add_all(db.Param(run_id=run_id, key=k, value=texts[k]) for k in map(str, added))
+            s.add_all(db.ParamLeaf(run_id=run_id, path=k, value=v) for k, v in leaves(added).items())
 
     def close_run(self, run_id: int, status: db.RunStatus, error: str | None = None) -> None:
         status = db.RunStatus(status)
@@ -569,8 +569,8 @@ class TrialStore:
             run = self._require_run(s, run_id)
             if run.status in (db.RunStatus.RUNNING, db.RunStatus.QUEUED):
                 raise StoreError(f"run {run_id} is {run.status.value}: cancel it before deleting it")
-            tables = (db.RunSummary, db.RunResult, db.Belief, db.Metric, db.ModelArtifact, db.Game, db.Sample)
-            for table in (*tables, db.Extraction, db.Push):
+            tables = (db.RunSummary, db.RunResult, db.ParamLeaf, db.Belief, db.Metric, db.ModelArtifact, db.Game)
+            for table in (*tables, db.Sample, db.Extraction, db.Push):
                 s.execute(delete(table).where(table.run_id == run_id))
             s.execute(delete(db.Tower).where(db.Tower.run_id == run_id))
             s.delete(run)
@@ -735,9 +735,44 @@ class TrialStore:
         reads into a parameter's JSON value. Runs come by creation time (``newest_first``), or
         by ``sort``: a run column (``id``, ``kind``, ``status``, ``created_at``, ``ended_at``) or
         ``summary.<key>`` (runs without that summary last), ``descending`` or not."""
+        runs, _ = self.runs_page(
+            kind=kind,
+            status=status,
+            params=params,
+            since=since,
+            until=until,
+            newest_first=newest_first,
+            limit=limit,
+            offset=offset,
+            sort=sort,
+            descending=descending,
+            count=False,
+        )
+        return runs
+
+    def runs_page(
+        self,
+        *,
+        kind: db.RunKind | None = None,
+        status: db.RunStatus | None = None,
+        params: Mapping[str, Any] | None = None,
+        since: dt.datetime | None = None,
+        until: dt.datetime | None = None,
+        newest_first: bool = True,
+        limit: int = 50,
+        offset: int = 0,
+        sort: str | None = None,
+        descending: bool = True,
+        count: bool = True,
+    ) -> tuple[list[RunInfo], int | None]:
+        """:meth:`list_runs`, and (with ``count``) how many runs match over all pages."""
         if limit < 1 or offset < 0:
             raise StoreError(f"limit must be >= 1 and offset >= 0, got {limit} and {offset}")
         q = select(db.Run)
+        if sort is not None and sort.startswith(SUMMARY_PREFIX):
+            # an outer join on the summary's key: one pass over its index, not a lookup a run
+            on = and_(db.RunSummary.run_id == db.Run.id, db.RunSummary.key == sort.removeprefix(SUMMARY_PREFIX))
+            q = q.outerjoin(db.RunSummary, on)
         conds = self._run_conditions(kind, status, params, since, until)
         if conds:
             q = q.where(and_(*conds))
@@ -749,7 +784,13 @@ class TrialStore:
             params_by_run = self._params(s, ids)
             summaries = self._summaries(s, ids)
             names = {int(i): str(n) for i, n in s.execute(select(db.Experiment.id, db.Experiment.name))}
-            return [self._info(s, r, params_by_run.get(r.id, {}), names, summaries.get(r.id, {})) for r in runs]
+            infos = [self._info(s, r, params_by_run.get(r.id, {}), names, summaries.get(r.id, {})) for r in runs]
+        total = None
+        if count:
+            with Session(self.engine) as s:
+                counted = select(func.count()).select_from(db.Run)
+                total = int(s.scalar(counted.where(and_(*conds)) if conds else counted) or 0)
+        return infos, total
 
     def count_runs(
         self,
@@ -786,24 +827,13 @@ class TrialStore:
         if until is not None:
             conds.append(db.Run.created_at < until)
         for key, value in (params or {}).items():
-            exact = and_(db.Param.key == key, db.Param.value == _param_text(value))
-            head, dot, path = key.partition(".")
-            match = exact if not dot else or_(exact, and_(db.Param.key == head, self._json_equals(path, value)))
-            conds.append(db.Run.id.in_(select(db.Param.run_id).where(match)))
+            text = _param_text(value)
+            if "." in key:  # into a parameter's value: its leaves
+                match = select(db.ParamLeaf.run_id).where(db.ParamLeaf.path == key, db.ParamLeaf.value == text)
+            else:
+                match = select(db.Param.run_id).where(db.Param.key == key, db.Param.value == text)
+            conds.append(db.Run.id.in_(match))
         return conds
-
-    def _json_equals(self, path: str, value: Any) -> Any:
-        """SQL: the parameter's JSON value at the dotted ``path`` equals ``value``."""
-        if self.engine.dialect.name != "sqlite":
-            raise StoreError("filters into a parameter's JSON (a dotted key) need SQLite")
-        if not all(part.isidentifier() for part in path.split(".")):
-            raise StoreError(f"a parameter path is names joined by dots, got {path!r}")
-        at = func.json_extract(db.Param.value, "$." + path)
-        if isinstance(value, bool):
-            return at == int(value)
-        if isinstance(value, int | float | str):
-            return at == value
-        return func.json(at) == func.json(_param_text(value))
 
     def count_samples(self, run_id: int) -> int:
         with Session(self.engine) as s:

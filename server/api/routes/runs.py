@@ -101,13 +101,12 @@ def list_runs(
     params = dict(_param(p) for p in param or [])
     filters: dict[str, Any] = {"kind": kind, "status": status, "params": params, "since": since, "until": until}
     try:
-        runs = store.list_runs(
+        runs, total = store.runs_page(
             **filters, newest_first=order == "newest", sort=sort, descending=descending, limit=limit, offset=offset
         )
-        total = store.count_runs(**filters)
     except StoreError as exc:
         raise HTTPException(422, str(exc)) from exc
-    return RunPage(runs=[RunOut.model_validate(r) for r in runs], limit=limit, offset=offset, total=total)
+    return RunPage(runs=[RunOut.model_validate(r) for r in runs], limit=limit, offset=offset, total=total or 0)
 
 
 @router.get("/groups", response_model=RunGroups)

@@ -74,8 +74,9 @@ def test_a_filter_reads_into_a_parameter(store: TrialStore) -> None:
     assert [r.id for r in store.list_runs(params={"config.name": "a", "config.max_pushes": 8})] == [eight]
     assert store.list_runs(params={"config.max_pushes": 9}) == []
     assert store.count_runs(params={"config.max_pushes": 8}) == 1
-    with pytest.raises(StoreError, match="names joined by dots"):
-        store.list_runs(params={"config.max pushes": 8})
+    assert store.list_runs(params={"config.max pushes": 8}) == []
+    store.log_params(eight, {"extra": {"depth": {"two": 2}}})  # parameters added later are leaves too
+    assert [r.id for r in store.list_runs(params={"extra.depth.two": 2})] == [eight]
 
 
 def test_a_run_that_others_use_is_kept_unless_forced(store: TrialStore) -> None:
@@ -112,8 +113,11 @@ def test_the_migration_fills_the_summaries_of_runs_recorded_before_it(tmp_path: 
             "INSERT INTO metrics (run_id, key, value, step, step_kind, time) VALUES"
             " (1, 'elbo', -50, 0, 'iteration', '2026-12-01'), (1, 'elbo', -20, 1, 'iteration', '2026-12-01')"
         )
+    with engine.begin() as conn:
+        conn.exec_driver_sql("INSERT INTO params (run_id, key, value) VALUES (1, 'config', '{\"max_pushes\": 8}')")
     engine.dispose()
     store = TrialStore.open(f"sqlite:///{tmp_path / 'old.db'}", recover=False)
+    assert [r.id for r in store.list_runs(params={"config.max_pushes": 8})] == [1]  # its leaves were filled
     summary = store.get_run(1).summary
     assert summary == {"games": 2.0, "score_mean": 5.0, "elbo": -20.0, "wall_s": 90.0}
     assert store.get_run(1).result is None  # its document was never kept: none is made up
