@@ -1,147 +1,176 @@
-// Hand-drawn SVG charts: line charts with axes and a legend, and the labelled belief bars.
+// The dashboard's charts: interactive line, bar and interval charts drawn by uPlot (vendored
+// under vendor/uplot, nothing fetched at run time), the live push traces, and the labelled
+// belief bars.
 
 import { h, num } from "./dom.js";
+import uPlot from "./vendor/uplot/uPlot.esm.js";
 
 export const PALETTE = ["#2563eb", "#dc2626", "#16a34a", "#9333ea", "#ea580c", "#0891b2", "#ca8a04", "#db2777"];
 
 /** The colour of concept `i` in every belief view (bars, legends). */
 export const CONCEPT_COLOURS = ["#94a3b8", "#ef4444", "#22c55e", "#f59e0b", "#6366f1", "#14b8a6"];
 
-/** Round numbers covering [lo, hi]: about `n` ticks. */
-export function ticks(lo, hi, n = 5) {
-  if (!(hi > lo)) return [lo];
-  const span = hi - lo;
-  const step0 = span / n;
-  const mag = 10 ** Math.floor(Math.log10(step0));
-  const step = [1, 2, 2.5, 5, 10].map((m) => m * mag).find((s) => span / s <= n) ?? 10 * mag;
-  const out = [];
-  for (let t = Math.ceil(lo / step) * step; t <= hi + step * 1e-9; t += step) out.push(Number(t.toPrecision(12)));
-  return out;
-}
+/** A number as the charts show it: 4 significant digits, a dash for none. */
+const show = (v) => (v === null || v === undefined || !Number.isFinite(v) ? "—" : num(v, 4));
 
-function extent(values, pad = 0) {
-  let lo = Infinity;
-  let hi = -Infinity;
-  for (const v of values) {
-    if (!Number.isFinite(v)) continue;
-    if (v < lo) lo = v;
-    if (v > hi) hi = v;
-  }
-  if (lo === Infinity) return [0, 1];
-  if (lo === hi) return [lo - 1, hi + 1];
-  const p = (hi - lo) * pad;
-  return [lo - p, hi + p];
+/** The chart's holder: a div carrying the testid and what tests and people read of it. */
+function holder(testid, dataset) {
+  return h("div", { class: "chart", testid, role: "img", dataset });
 }
 
 /**
- * A line chart. series: [{name, points: [[x, y], ...], colour?}]; options: width, height,
- * xLabel, yLabel, testid. Points need not be sorted; non-finite ones are skipped.
+ * An interactive line chart (uPlot): hover values in the legend, drag to zoom (double-click
+ * resets), optional log x axis, and a cursor shared by every chart of the same `sync` key.
+ * series: [{name, points: [[x, y], ...], colour?}]; options: width, height, xLabel, yLabel,
+ * testid, title, logX, dashed (series names drawn dashed), sync. Points need not be sorted;
+ * non-finite ones (and x <= 0 on a log axis) are skipped.
  */
 export function lineChart(
   series,
-  { width = 760, height = 280, xLabel = "", yLabel = "", testid, title, logX = false, dashed = [] } = {},
+  { width = 760, height = 280, xLabel = "", yLabel = "", testid, title, logX = false, dashed = [], sync } = {},
 ) {
-  if (logX) {
-    // positions in log10(x); ticks at 1, 2, 5 × 10^k
-    const logged = series.map((s) => ({ ...s, points: s.points.filter((p) => p[0] > 0).map((p) => [Math.log10(p[0]), p[1]]) }));
-    return drawLine(logged, { width, height, xLabel, yLabel, testid, title, dashed, xTicks: logTicks, xFormat: (t) => num(10 ** t, 3) });
-  }
-  return drawLine(series, { width, height, xLabel, yLabel, testid, title, dashed, xTicks: (a, b) => ticks(a, b, 6), xFormat: (t) => num(t, 3) });
-}
-
-function logTicks(lo, hi) {
-  const out = [];
-  for (let k = Math.floor(lo); k <= Math.ceil(hi); k++) {
-    for (const m of hi - lo > 2.5 ? [1] : [1, 2, 5]) {
-      const t = k + Math.log10(m);
-      if (t >= lo - 1e-9 && t <= hi + 1e-9) out.push(t);
-    }
-  }
-  return out.length ? out : [lo];
-}
-
-function drawLine(series, { width, height, xLabel, yLabel, testid, title, dashed, xTicks, xFormat }) {
-  const legendShown = series.length > 1 || Boolean(series[0] && series[0].name);
-  const m = { left: 64, right: 16, top: title || legendShown ? 26 : 12, bottom: 40 };
-  const w = width - m.left - m.right;
-  const hgt = height - m.top - m.bottom;
-  const all = series.flatMap((s) => s.points);
-  const [x0, x1] = extent(all.map((p) => p[0]));
-  const [y0, y1] = extent(
-    all.map((p) => p[1]),
-    0.05,
+  const clean = series.map((s) =>
+    s.points
+      .filter((p) => Number.isFinite(p[0]) && Number.isFinite(p[1]) && (!logX || p[0] > 0))
+      .sort((a, b) => a[0] - b[0]),
   );
-  const sx = (x) => m.left + ((x - x0) / (x1 - x0)) * w;
-  const sy = (y) => m.top + hgt - ((y - y0) / (y1 - y0)) * hgt;
-  const svg = h("svg:svg", {
-    class: "chart",
-    viewBox: `0 0 ${width} ${height}`,
+  const points = clean.reduce((n, pts) => n + pts.length, 0);
+  const el = holder(testid, { series: String(series.length), points: String(points) });
+  const tables = clean.map((pts) => [pts.map((p) => p[0]), pts.map((p) => p[1])]);
+  const data = tables.length ? uPlot.join(tables) : [[]];
+  const opts = {
     width,
-    preserveAspectRatio: "xMidYMid meet",
-    role: "img",
-    "data-testid": testid,
-    "data-series": series.length,
-    "data-points": all.length,
-  });
-  if (title) svg.append(h("svg:text", { x: m.left, y: 16, class: "chart-title" }, title));
-  const grid = h("svg:g", { class: "grid" });
-  for (const t of ticks(y0, y1)) {
-    grid.append(h("svg:line", { x1: m.left, x2: m.left + w, y1: sy(t), y2: sy(t) }));
-    grid.append(h("svg:text", { x: m.left - 6, y: sy(t) + 4, "text-anchor": "end" }, num(t, 3)));
-  }
-  for (const t of xTicks(x0, x1)) {
-    grid.append(h("svg:line", { x1: sx(t), x2: sx(t), y1: m.top, y2: m.top + hgt, class: "vgrid" }));
-    grid.append(h("svg:text", { x: sx(t), y: m.top + hgt + 16, "text-anchor": "middle" }, xFormat(t)));
-  }
-  svg.append(grid);
-  svg.append(
-    h("svg:rect", { x: m.left, y: m.top, width: w, height: hgt, class: "frame" }),
-    h("svg:text", { x: m.left + w / 2, y: height - 6, "text-anchor": "middle", class: "axis-label" }, xLabel),
-    h(
-      "svg:text",
+    height,
+    title,
+    scales: { x: { time: false, distr: logX ? 3 : 1 } },
+    axes: [
+      // a log axis keeps uPlot's own labels (1, 2, 5 x 10^k where they fit)
+      logX ? { label: xLabel } : { label: xLabel, values: (u, splits) => splits.map((v) => num(v, 3)) },
+      { label: yLabel, values: (u, splits) => splits.map((v) => num(v, 3)), size: 60 },
+    ],
+    series: [
+      { label: xLabel || "x", value: (u, v) => show(v) },
+      ...series.map((s, i) => ({
+        label: s.name,
+        stroke: s.colour ?? PALETTE[i % PALETTE.length],
+        width: 1.6,
+        dash: dashed.includes(s.name) ? [6, 4] : undefined,
+        spanGaps: true,
+        points: { show: clean[i].length < 40 },
+        value: (u, v) => show(v),
+      })),
+    ],
+    cursor: { sync: sync ? { key: sync } : undefined, drag: { x: true, y: false } },
+    legend: { live: true },
+  };
+  el._plot = new uPlot(opts, data, el);
+  return el;
+}
+
+/** Category positions 0 .. n-1 on the x axis, labelled by `names`. */
+function categoryAxis(names, label) {
+  return {
+    label,
+    splits: () => names.map((_, i) => i),
+    values: (u, splits) => splits.map((i) => names[i] ?? ""),
+  };
+}
+
+/**
+ * One bar a group (its mean) with a dot for each of its values: e.g. a run's game scores, one
+ * dot a tower. groups: [{name, values}]; options: width, height, yLabel, testid.
+ */
+export function barChart(groups, { width = 760, height = 280, yLabel = "", testid } = {}) {
+  const el = holder(testid, { groups: String(groups.length) });
+  const names = groups.map((g) => g.name);
+  const finite = groups.map((g) => g.values.filter(Number.isFinite));
+  const means = finite.map((v) => (v.length ? v.reduce((a, b) => a + b, 0) / v.length : null));
+  const most = Math.max(0, ...finite.map((v) => v.length));
+  const xs = groups.map((_, i) => i);
+  const dots = Array.from({ length: most }, (_, k) => finite.map((v) => (k < v.length ? v[k] : null)));
+  const all = finite.flat();
+  const top = Math.max(1, ...all) * 1.08;
+  const bottom = Math.min(0, ...all) * 1.08;
+  const opts = {
+    width,
+    height,
+    scales: { x: { time: false, range: [-0.5, Math.max(0.5, groups.length - 0.5)] }, y: { range: [bottom, top] } },
+    axes: [categoryAxis(names, ""), { label: yLabel, size: 60, values: (u, splits) => splits.map((v) => num(v, 3)) }],
+    series: [
+      { label: "group", value: (u, i) => names[i] ?? "—" },
       {
-        x: 14,
-        y: m.top + hgt / 2,
-        "text-anchor": "middle",
-        class: "axis-label",
-        transform: `rotate(-90 14 ${m.top + hgt / 2})`,
+        label: "mean",
+        stroke: PALETTE[0],
+        fill: "rgba(37, 99, 235, 0.3)",
+        paths: uPlot.paths.bars({ size: [0.6, 90] }),
+        points: { show: false },
+        value: (u, v) => show(v),
       },
-      yLabel,
-    ),
-  );
-  series.forEach((s, i) => {
-    const colour = s.colour ?? PALETTE[i % PALETTE.length];
-    const pts = s.points.filter((p) => Number.isFinite(p[0]) && Number.isFinite(p[1])).sort((a, b) => a[0] - b[0]);
-    if (pts.length === 1) {
-      svg.append(h("svg:circle", { cx: sx(pts[0][0]), cy: sy(pts[0][1]), r: 3, fill: colour }));
-    } else if (pts.length > 1) {
-      const d = pts.map((p, k) => `${k ? "L" : "M"}${sx(p[0]).toFixed(1)},${sy(p[1]).toFixed(1)}`).join("");
-      svg.append(
-        h("svg:path", {
-          d,
-          stroke: colour,
-          fill: "none",
-          "stroke-width": 1.6,
-          class: "line",
-          "stroke-dasharray": dashed.includes(s.name) ? "6 4" : null,
-        }),
-      );
-    }
-  });
-  if (legendShown) {
-    const legend = h("svg:g", { class: "legend" });
-    let x = m.left + (title ? 7.5 * title.length + 16 : 0);
-    series.forEach((s, i) => {
-      const colour = s.colour ?? PALETTE[i % PALETTE.length];
-      legend.append(
-        h("svg:rect", { x, y: m.top - 17, width: 10, height: 10, fill: colour }),
-        h("svg:text", { x: x + 14, y: m.top - 8 }, s.name),
-      );
-      x += 24 + 7 * String(s.name).length;
+      ...dots.map((_, k) => ({
+        label: k ? "" : "each",
+        stroke: PALETTE[1],
+        paths: () => null,
+        points: { show: true, size: 6, fill: PALETTE[1] },
+        value: (u, v) => show(v),
+      })),
+    ],
+    legend: { live: true },
+    cursor: { drag: { x: false, y: false } },
+  };
+  el._plot = new uPlot(opts, [xs, means, ...dots], el);
+  return el;
+}
+
+/**
+ * Each group's mean with its 95% interval as a whisker. groups: [{name, mean, lo, hi}] (lo and
+ * hi null when the group has under two values); options: width, height, yLabel, testid.
+ */
+export function intervalChart(groups, { width = 760, height = 280, yLabel = "", testid } = {}) {
+  const el = holder(testid, { groups: String(groups.length) });
+  const names = groups.map((g) => g.name);
+  const values = groups.flatMap((g) => [g.mean, g.lo, g.hi]).filter(Number.isFinite);
+  const lo = Math.min(...values);
+  const hi = Math.max(...values);
+  const pad = hi > lo ? (hi - lo) * 0.1 : Math.abs(hi) * 0.1 || 1;
+  const whiskers = (u) => {
+    const { ctx } = u;
+    ctx.save();
+    ctx.strokeStyle = PALETTE[0];
+    ctx.lineWidth = 2 * devicePixelRatio;
+    groups.forEach((g, i) => {
+      if (!Number.isFinite(g.lo) || !Number.isFinite(g.hi)) return;
+      const x = u.valToPos(i, "x", true);
+      const cap = 8 * devicePixelRatio;
+      const [y0, y1] = [u.valToPos(g.lo, "y", true), u.valToPos(g.hi, "y", true)];
+      ctx.beginPath();
+      ctx.moveTo(x, y0);
+      ctx.lineTo(x, y1);
+      for (const y of [y0, y1]) {
+        ctx.moveTo(x - cap, y);
+        ctx.lineTo(x + cap, y);
+      }
+      ctx.stroke();
     });
-    svg.append(legend);
-  }
-  return svg;
+    ctx.restore();
+  };
+  const opts = {
+    width,
+    height,
+    scales: { x: { time: false, range: [-0.5, Math.max(0.5, groups.length - 0.5)] }, y: { range: [lo - pad, hi + pad] } },
+    axes: [categoryAxis(names, ""), { label: yLabel, size: 60, values: (u, splits) => splits.map((v) => num(v, 3)) }],
+    series: [
+      { label: "group", value: (u, i) => names[i] ?? "—" },
+      { label: "mean", stroke: PALETTE[0], paths: () => null, points: { show: true, size: 9, fill: PALETTE[0] }, value: (u, v) => show(v) },
+      { label: "95% low", show: true, stroke: "transparent", paths: () => null, points: { show: false }, value: (u, v) => show(v) },
+      { label: "95% high", show: true, stroke: "transparent", paths: () => null, points: { show: false }, value: (u, v) => show(v) },
+    ],
+    hooks: { draw: [whiskers] },
+    legend: { live: true },
+    cursor: { drag: { x: false, y: false } },
+  };
+  const data = [groups.map((_, i) => i), groups.map((g) => g.mean), groups.map((g) => g.lo), groups.map((g) => g.hi)];
+  el._plot = new uPlot(opts, data, el);
+  return el;
 }
 
 /**
@@ -201,6 +230,7 @@ export class PushTrace {
     this.capacity = capacity;
     this.samples = [];
     this.el = h("div", { class: "trace", testid, dataset: { samples: "0" } });
+    this.charts = null;
     this.draw();
   }
 
@@ -212,82 +242,47 @@ export class PushTrace {
 
   clear() {
     this.samples = [];
+    this.charts = null;
     this.draw();
   }
 
   draw() {
     if (!this.samples.length) {
+      this.charts = null;
       this.el.replaceChildren(h("p", { class: "muted", testid: "trace-empty" }, "no push yet: start a job to see f_x, f_y and the displacement"));
       return;
     }
     const idx = this.samples.map((_, i) => i - this.samples.length + 1);
-    const force = lineChart(
-      [
-        { name: "f_x (N)", points: this.samples.map((s, i) => [idx[i], s.force?.[0]]), colour: PALETTE[0] },
-        { name: "f_y (N)", points: this.samples.map((s, i) => [idx[i], s.force?.[1]]), colour: PALETTE[1] },
-      ],
-      { width: 620, height: 190, xLabel: "samples ago", yLabel: "N", testid: "trace-force" },
-    );
-    const disp = lineChart(
-      [
-        { name: "displacement (mm)", points: this.samples.map((s, i) => [idx[i], s.displacement_mm]), colour: PALETTE[2] },
-        { name: "perturbation (mm)", points: this.samples.map((s, i) => [idx[i], s.perturbation_mm]), colour: PALETTE[3] },
-      ],
-      { width: 620, height: 190, xLabel: "samples ago", yLabel: "mm", testid: "trace-displacement" },
-    );
-    this.el.replaceChildren(force, disp);
+    const col = (f) => this.samples.map((s) => (Number.isFinite(f(s)) ? f(s) : null));
+    const force = [idx, col((s) => s.force?.[0]), col((s) => s.force?.[1])];
+    const disp = [idx, col((s) => s.displacement_mm), col((s) => s.perturbation_mm)];
+    if (this.charts) {
+      // the same two charts, new data: a live trace redraws, it is not rebuilt
+      this.charts.force._plot.setData(force);
+      this.charts.disp._plot.setData(disp);
+      for (const c of [this.charts.force, this.charts.disp]) c.dataset.points = String(2 * idx.length);
+      return;
+    }
+    const pairs = (data) => data.slice(1).map((ys) => ys.map((y, i) => [data[0][i], y]));
+    const [fx, fy] = pairs(force);
+    const [dx, dp] = pairs(disp);
+    const options = { width: 520, height: 190, xLabel: "samples ago", sync: "trace" };
+    this.charts = {
+      force: lineChart(
+        [
+          { name: "f_x (N)", points: fx, colour: PALETTE[0] },
+          { name: "f_y (N)", points: fy, colour: PALETTE[1] },
+        ],
+        { ...options, yLabel: "N", testid: "trace-force" },
+      ),
+      disp: lineChart(
+        [
+          { name: "displacement (mm)", points: dx, colour: PALETTE[2] },
+          { name: "perturbation (mm)", points: dp, colour: PALETTE[3] },
+        ],
+        { ...options, yLabel: "mm", testid: "trace-displacement" },
+      ),
+    };
+    this.el.replaceChildren(this.charts.force, this.charts.disp);
   }
-}
-
-/**
- * One bar a group (its mean) with a dot for each of its values: e.g. a run's game scores, one
- * dot a tower. groups: [{name, values}]; options: width, height, yLabel, testid.
- */
-export function barChart(groups, { width = 760, height = 280, yLabel = "", testid } = {}) {
-  const m = { left: 64, right: 16, top: 16, bottom: 40 };
-  const w = width - m.left - m.right;
-  const hgt = height - m.top - m.bottom;
-  const all = groups.flatMap((g) => g.values);
-  const y1 = Math.max(1, ...all.filter(Number.isFinite)) * 1.08;
-  const sy = (y) => m.top + hgt - (y / y1) * hgt;
-  const slot = w / Math.max(1, groups.length);
-  const svg = h("svg:svg", {
-    class: "chart",
-    viewBox: `0 0 ${width} ${height}`,
-    width,
-    role: "img",
-    "data-testid": testid,
-    "data-groups": groups.length,
-  });
-  const grid = h("svg:g", { class: "grid" });
-  for (const t of ticks(0, y1)) {
-    grid.append(h("svg:line", { x1: m.left, x2: m.left + w, y1: sy(t), y2: sy(t) }));
-    grid.append(h("svg:text", { x: m.left - 6, y: sy(t) + 4, "text-anchor": "end" }, num(t, 3)));
-  }
-  svg.append(grid, h("svg:rect", { x: m.left, y: m.top, width: w, height: hgt, class: "frame" }));
-  svg.append(
-    h(
-      "svg:text",
-      { x: 14, y: m.top + hgt / 2, "text-anchor": "middle", class: "axis-label", transform: `rotate(-90 14 ${m.top + hgt / 2})` },
-      yLabel,
-    ),
-  );
-  groups.forEach((g, i) => {
-    const colour = PALETTE[i % PALETTE.length];
-    const bw = Math.min(slot * 0.6, 90);
-    const x = m.left + slot * i + (slot - bw) / 2;
-    const values = g.values.filter(Number.isFinite);
-    const mean = values.length ? values.reduce((a, b) => a + b, 0) / values.length : 0;
-    svg.append(
-      h("svg:rect", { x, y: sy(mean), width: bw, height: m.top + hgt - sy(mean), fill: colour, opacity: 0.35 }),
-      h("svg:line", { x1: x, x2: x + bw, y1: sy(mean), y2: sy(mean), stroke: colour, "stroke-width": 2 }),
-      h("svg:text", { x: x + bw / 2, y: sy(mean) - 5, "text-anchor": "middle", class: "axis-label" }, num(mean, 3)),
-      h("svg:text", { x: x + bw / 2, y: m.top + hgt + 16, "text-anchor": "middle", class: "axis-label" }, g.name),
-    );
-    values.forEach((v, k) => {
-      const jitter = values.length > 1 ? (k / (values.length - 1) - 0.5) * bw * 0.7 : 0;
-      svg.append(h("svg:circle", { cx: x + bw / 2 + jitter, cy: sy(v), r: 3, fill: colour }));
-    });
-  });
-  return svg;
 }

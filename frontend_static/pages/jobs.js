@@ -19,7 +19,7 @@ function progressCell(j) {
   );
 }
 
-export function render(root, _route, lab) {
+export function render(root, route, lab) {
   const list = h("div", { testid: "jobs-list" }, h("p", { class: "muted" }, "loading…"));
   const started = h("div", { testid: "training-started" });
   const picker = h("div", { class: "picker", testid: "training-picker" }, h("p", { class: "muted small" }, "loading runs…"));
@@ -111,6 +111,9 @@ export function render(root, _route, lab) {
 
   // the picker: recent finished explorations, ticking one adds its id to the form
   const runsInput = trainingForm.querySelector('[name="exploration_runs"]');
+  // arriving from an exploration's "Train on this run": that run is the data
+  const asked = route.query.get("train");
+  if (asked && runsInput) runsInput.value = asked;
   api("/runs", { query: { kind: "exploration", status: "finished", limit: 30 } })
     .then((page) => {
       if (!page.runs.length) {
@@ -126,6 +129,7 @@ export function render(root, _route, lab) {
             h("input", {
               type: "checkbox",
               value: String(r.id),
+              checked: asked ? asked.split(",").includes(String(r.id)) : false,
               onchange: (e) => {
                 const ids = new Set(runsInput.value.split(/[\s,]+/).filter(Boolean));
                 if (e.target.checked) ids.add(e.target.value);

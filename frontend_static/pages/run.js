@@ -4,7 +4,7 @@
 
 import { api, API } from "../api.js";
 import { h, fill, pill, facts, num, when, duration, table, card, errorBox } from "../dom.js";
-import { lineChart } from "../charts.js";
+import { CONCEPT_COLOURS, lineChart } from "../charts.js";
 import { selected } from "./runs.js";
 
 const SAMPLE_PAGE = 2000;
@@ -136,14 +136,22 @@ export function render(root, route, lab) {
         return;
       }
       clearTimeout(armed);
-      try {
-        await api(`/runs/${run.id}`, { method: "DELETE" });
+      const remove = async (force) => {
+        await api(`/runs/${run.id}`, { method: "DELETE", query: force ? { force: "true" } : undefined });
         selected.delete(run.id);
         lab.navigate("/runs");
+      };
+      try {
+        await remove(false);
       } catch (err) {
         armed = null;
         deleteBtn.textContent = "Delete run";
-        fill(deleteMsg, errorBox(err.message, "run-delete-error"));
+        // other runs use it: say which, and ask before deleting it anyway
+        const anyway =
+          err.status === 409 && err.message.includes("used by")
+            ? h("button", { type: "button", class: "danger", testid: "run-delete-force", onclick: () => remove(true).catch((e) => fill(deleteMsg, errorBox(e.message))) }, "Delete it anyway")
+            : null;
+        fill(deleteMsg, errorBox(err.message, "run-delete-error"), anyway);
       }
     });
     fill(
@@ -161,9 +169,12 @@ export function render(root, route, lab) {
     const recordingSlot = h("div", { testid: "run-recording" });
     const params = flatten(run.params);
 
+    const nextSlot = h("div", { testid: "run-next" });
+    const beliefsSlot = h("div", { testid: "run-beliefs" });
     fill(
       body,
       deleteMsg,
+      card("Next", { testid: "run-next-card" }, nextSlot),
       h(
         "div",
         { class: "grid-2" },
@@ -191,6 +202,7 @@ export function render(root, route, lab) {
         card("What it found", {}, jobSlot, scoresSlot),
       ),
       card("Metrics", {}, metricsSlot),
+      run.kind === "game" ? card("Belief over concepts along each push (Fig. 5)", {}, beliefsSlot) : null,
       card("Pushes and samples", {}, samplesSlot),
       h("div", { class: "grid-2" }, card("Extractions", {}, extractionsSlot), card("Artifacts", {}, artifactsSlot)),
       card(
@@ -212,11 +224,90 @@ export function render(root, route, lab) {
       ),
     );
 
+    drawNext(run, nextSlot);
+    if (run.kind === "game") drawBeliefs(run, beliefsSlot);
     drawJob(run, jobSlot);
     drawMetrics(run, metricsSlot);
     drawSamples(run, samplesSlot);
     drawExtractions(run, extractionsSlot, scoresSlot);
     drawArtifacts(run, artifactsSlot, recordingSlot);
+  }
+
+  /** What to do next with this run, and the runs it came from and that used it. */
+  async function drawNext(run, slot) {
+    const items = [];
+    const done = run.status === "finished";
+    if (run.kind === "exploration" && done) {
+      items.push(h("a", { class: "button primary", href: `#/jobs?train=${run.id}`, testid: "next-train" }, "Train on this run"));
+    }
+    if (run.kind === "training" && done) {
+      items.push(h("button", { type: "button", class: "primary", testid: "next-play", onclick: () => playWith(run.id) }, "Play with this model"));
+    }
+    const from = [];
+    if (run.params.model_run) from.push(run.params.model_run);
+    if (Array.isArray(run.params.exploration_runs)) from.push(...run.params.exploration_runs);
+    if (run.params.evaluation_run) from.push(run.params.evaluation_run);
+    if (run.params.pool_run) from.push(run.params.pool_run);
+    if (from.length) {
+      items.push(
+        h("span", { class: "small", testid: "next-from" }, "from ", from.map((id, k) => [k ? ", " : "", h("a", { href: `#/runs/${id}`, testid: `next-from-${id}` }, `run ${id}`)])),
+      );
+    }
+    const users = await api(`/runs/${run.id}/dependents`).catch(() => []);
+    if (users.length) {
+      const shown = users.slice(0, 20);
+      items.push(
+        h(
+          "span",
+          { class: "small", testid: "next-used-by" },
+          "used by ",
+          shown.map((u, k) => [k ? ", " : "", h("a", { href: `#/runs/${u.id}`, testid: `next-user-${u.id}` }, `run ${u.id} (${u.kind})`)]),
+          users.length > shown.length ? ` and ${users.length - shown.length} more` : "",
+        ),
+      );
+    }
+    fill(slot, items.length ? h("div", { class: "buttons wrap" }, items) : h("p", { class: "muted small" }, "nothing leads on from this run yet"));
+  }
+
+  /** A sim session to play model `runId` on (the first open one, else a new one), its games form filled. */
+  async function playWith(runId) {
+    try {
+      const sessions = await api("/sessions");
+      let sid = sessions.find((x) => x.kind === "sim")?.id;
+      if (sid === undefined) sid = (await api("/sessions", { method: "POST", body: { kind: "sim" } })).id;
+      lab.navigate(`/sessions/${sid}?model=${runId}`);
+    } catch (err) {
+      fill(deleteMsg, errorBox(err.message));
+    }
+  }
+
+  /** The belief over concepts after each step of every push of a game run (the paper's Fig. 5). */
+  async function drawBeliefs(run, slot) {
+    try {
+      const pushes = await api(`/runs/${run.id}/beliefs`);
+      if (!pushes.length) {
+        fill(slot, h("p", { class: "muted small" }, "this run recorded no beliefs"));
+        return;
+      }
+      const chooser = h(
+        "select",
+        { testid: "beliefs-push", onchange: (e) => showPush(pushes[Number(e.target.value)]) },
+        pushes.map((p, i) => h("option", { value: String(i) }, `push ${i + 1}: layer ${p.layer}, position ${p.position} (${p.end})`)),
+      );
+      const chart = h("div", {});
+      const showPush = (p) =>
+        fill(
+          chart,
+          lineChart(
+            p.concepts.map((name, k) => ({ name, points: p.steps.map((step, i) => [step, p.probabilities[i][k]]), colour: CONCEPT_COLOURS[k % CONCEPT_COLOURS.length] })),
+            { xLabel: "step (1 mm)", yLabel: "P(concept)", height: 240, testid: "beliefs-chart", title: `push ${p.push_id}: ${p.end}` },
+          ),
+        );
+      fill(slot, h("p", { class: "small muted" }, `${pushes.length} pushes with beliefs`), h("label", { class: "field inline" }, h("span", { class: "label" }, "Push"), chooser), chart);
+      showPush(pushes[0]);
+    } catch (err) {
+      fill(slot, errorBox(err.message));
+    }
   }
 
   async function drawJob(run, slot) {
@@ -386,7 +477,7 @@ export function render(root, route, lab) {
                 { name: "f_x (N)", points: pts(fx) },
                 { name: "f_y (N)", points: pts(fy) },
               ],
-              { xLabel: "step", yLabel: "N", height: 220, title: `push ${p.id}: force`, testid: "push-force-chart" },
+              { xLabel: "step", yLabel: "N", height: 220, title: `push ${p.id}: force`, testid: "push-force-chart", sync: "push", width: 460 },
             ),
             lineChart([{ name: "q_x (mm)", points: pts(qx, 1000), colour: "#16a34a" }], {
               xLabel: "step",
@@ -394,6 +485,8 @@ export function render(root, route, lab) {
               height: 220,
               title: `push ${p.id}: block displacement`,
               testid: "push-displacement-chart",
+              sync: "push",
+              width: 460,
             }),
           ),
         );

@@ -114,6 +114,13 @@ export function render(root, route, lab) {
     onSubmit: async (body) => follow(await api("/jobs/games", { method: "POST", body })),
   });
   gamesForm.querySelector('[name="model"]')?.setAttribute("list", "trained-models");
+  // arriving from a training run's "Play with this model": its id is the model to play
+  const asked = route.query.get("model");
+  const modelInput = gamesForm.querySelector('[name="model"]');
+  if (asked && modelInput) {
+    modelInput.value = asked;
+    modelInput.dataset.from = "link";
+  }
 
   root.append(
     h(
@@ -255,8 +262,14 @@ export function render(root, route, lab) {
       return s.status !== "closed";
     } catch (err) {
       if (stopped) return false;
-      fill(message, errorBox(err.message, "session-error"), h("p", {}, h("a", { href: "#/sessions" }, "back to the sessions")));
-      return err.status !== 404;
+      const back = h("p", {}, h("a", { href: "#/sessions" }, "back to the sessions"));
+      if (err.status === 404) {
+        // no such session: a not-found page, not a session page with empty panels
+        fill(root, h("h1", {}, "Session not found"), errorBox(err.message, "session-error"), back);
+        return false;
+      }
+      fill(message, errorBox(err.message, "session-error"), back);
+      return true;
     }
   }
 

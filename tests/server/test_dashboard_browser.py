@@ -261,7 +261,10 @@ def _explore(lab: Lab, page: Page) -> tuple[int, Path]:
     expect(page.locator(_testid("job-progress"))).to_have_attribute("data-done", "1")
     expect(page.locator(_testid("job-progress"))).to_have_attribute("data-total", "1")
     expect(page.locator(_testid("job-cancel"))).to_be_disabled()
-    assert page.locator(f"{_testid('trace-force')} path.line").count() == 2
+    trace = page.locator(_testid("trace-force"))
+    expect(trace).to_have_attribute("data-series", "2")
+    expect(trace.locator("canvas")).to_have_count(1)  # drawn by uPlot
+    expect(trace.locator(".u-legend .u-series")).to_have_count(3)  # the x value and f_x, f_y on hover
     run_id = int((page.locator(_testid("job-run-link")).text_content() or "").split()[-1])
     return run_id, lab.shot(page, "session-exploration")
 
@@ -340,6 +343,53 @@ def _open_run(lab: Lab, page: Page, run_id: int) -> list[Path]:
     return [runs_shot, lab.shot(page, "run")]
 
 
+def _wait_run(lab: Lab, run_id: int) -> None:
+    """Until the job of run ``run_id`` ends (the lab's own event, no polling)."""
+    (job,) = [j for j in lab.app.state.jobs.list() if j.run_id == run_id]
+    assert job.ended.wait(JOB_MS / 1000), f"the job of run {run_id} did not end"
+    assert job.status == "finished", job.error
+
+
+def _explore_train_play(lab: Lab, page: Page, explored: int) -> list[Path]:
+    """From the exploration's run page, its next-step buttons lead on: train on it, then play
+    with the model; each run links to the one it came from and back."""
+    page.locator(_testid("next-train")).click()
+    expect(page).to_have_url(f"{lab.url}/#/jobs?train={explored}")
+    expect(page.locator(_testid("training-form-exploration_runs"))).to_have_value(str(explored))
+    page.locator(_testid("training-form-iterations")).fill("300")
+    page.locator(_testid("training-form-submit")).click()
+    page.locator(f"{_testid('training-started')} a").click()
+    trained = int(page.url.rsplit("/", 1)[-1])
+    _wait_run(lab, trained)
+    page.reload()
+    expect(page.locator(_testid("run-status"))).to_have_attribute("data-status", "finished")
+    expect(page.locator(_testid(f"next-from-{explored}"))).to_be_visible()
+    shots = [lab.shot(page, "run-training-next")]
+    page.locator(_testid("next-play")).click()
+    expect(page).to_have_url(re.compile(rf"#/sessions/\d+\?model={trained}$"))
+    expect(page.locator(_testid("games-form-model"))).to_have_value(str(trained))
+    page.locator(_testid("games-form-max_pushes")).fill("2")
+    page.locator(_testid("games-form-expected_max")).uncheck()
+    page.locator(_testid("games-form-submit")).click()
+    expect(page.locator(_testid("job-status"))).to_have_attribute("data-status", "finished", timeout=JOB_MS)
+    page.locator(_testid("job-run-link")).click()
+    expect(page.locator(_testid(f"next-from-{trained}"))).to_be_visible()  # the game links to its model
+    expect(page.locator(_testid("beliefs-chart"))).to_have_attribute("data-series", "4")
+    played = int(page.url.rsplit("/", 1)[-1])
+    shots.append(lab.shot(page, "run-game"))
+    page.locator(_testid(f"next-from-{trained}")).click()
+    expect(page.locator(_testid(f"next-user-{played}"))).to_be_visible()  # and the model to its games
+    page.goto(f"{lab.url}/#/runs/{explored}")
+    expect(page.locator(_testid(f"next-user-{trained}"))).to_be_visible()
+    # deleting the training asks first: games used its model
+    page.goto(f"{lab.url}/#/runs/{trained}")
+    page.locator(_testid("run-delete")).click()
+    page.locator(_testid("run-delete")).click()
+    expect(page.locator(_testid("run-delete-error"))).to_contain_text(f"used by runs {played}")
+    expect(page.locator(_testid("run-delete-force"))).to_be_visible()
+    return shots
+
+
 def test_a_session_explores_live_and_its_run_opens(lab: Lab, page: Page) -> None:
     shots = [_create_session(lab, page)]
     _check_viewer_frames(lab, page)
@@ -350,6 +400,7 @@ def test_a_session_explores_live_and_its_run_opens(lab: Lab, page: Page) -> None
     _hide_viewers(lab, page)
     _cancel(page)
     shots += _open_run(lab, page, run_id)
+    shots += _explore_train_play(lab, page, run_id)
     _shots_written(shots)
 
 
@@ -358,13 +409,44 @@ def _seed_training_runs(store: TrialStore, n: int, with_elbo: tuple[int, ...]) -
     ELBO points."""
     ids = []
     for k in range(n):
-        run = store.open_run(db.RunKind.TRAINING, {"samples": 100 + k}, seed=k)
+        run = store.open_run(db.RunKind.TRAINING, {"samples": 100 + k, "config": {"group": k % 3}}, seed=k)
         if k in with_elbo:
             for step in range(50):
                 store.log_metric(run, "elbo", -1000.0 / (1 + step * (k - 2)), step, db.StepKind.ITERATION)
+        store.record_result(run, {"elbo_final": -1000.0 + (k * 37) % 101})  # what the run found
         store.close_run(run, db.RunStatus.FINISHED)
         ids.append(run)
     return ids
+
+
+def _sort_group_and_keep_the_filter(lab: Lab, page: Page, ids: list[int]) -> list[Path]:
+    """A metric column sorts (twice: the other way); the parameter text survives the other
+    controls and lives in the URL; runs grouped by a parameter show a metric's mean per group."""
+    best = max(range(len(ids)), key=lambda k: ((k * 37) % 101, ids[k]))
+    page.goto(f"{lab.url}/#/runs?kind=training&cols=elbo_final,wall_s")
+    page.locator(_testid("runs-sort-elbo_final")).click()
+    expect(page).to_have_url(re.compile(r"sort=summary\.elbo_final"))
+    first = page.locator(f"{_testid('runs-table')} tbody tr").first
+    expect(first).to_have_attribute("data-testid", f"run-row-{ids[best]}")
+    expect(page.locator(_testid("runs-sort-elbo_final"))).to_contain_text("\u25bc")
+    shots = [lab.shot(page, "runs-sorted")]
+    page.locator(_testid("runs-sort-elbo_final")).click()  # again: ascending
+    expect(page.locator(_testid("runs-sort-elbo_final"))).to_contain_text("\u25b2")
+    page.locator(_testid("runs-filter-param")).fill("config.group=1")
+    page.locator(_testid("runs-filter-status")).select_option("finished")  # another control, not Apply
+    expect(page).to_have_url(re.compile(r"param=config\.group%3D1"))
+    expect(page.locator(_testid("runs-filter-param"))).to_have_value("config.group=1")
+    expect(page.locator(_testid("runs-range"))).to_have_attribute("data-total", "40")
+    page.reload()  # the view is a link
+    expect(page.locator(_testid("runs-filter-param"))).to_have_value("config.group=1")
+    expect(page.locator(_testid("runs-range"))).to_contain_text("of 40")
+    page.goto(f"{lab.url}/#/runs?kind=training&group=config.group&gmetric=elbo_final")
+    groups = page.locator(f"{_testid('runs-groups-table')} tbody tr")
+    expect(groups).to_have_count(3)
+    expect(groups.first).to_contain_text("40")
+    expect(page.locator(_testid("runs-groups-chart"))).to_have_attribute("data-groups", "3")
+    shots.append(lab.shot(page, "runs-grouped"))
+    return shots
 
 
 def _page_and_filter(lab: Lab, page: Page, ids: list[int]) -> Path:
@@ -382,7 +464,7 @@ def _page_and_filter(lab: Lab, page: Page, ids: list[int]) -> Path:
     page.locator(_testid("runs-next")).click()
     expect(table.locator("tbody tr")).to_have_count(20)
     expect(page.locator(_testid("runs-next"))).to_be_disabled()
-    expect(page.locator(_testid("runs-range"))).to_have_text("runs 101\u2013120")
+    expect(page.locator(_testid("runs-range"))).to_have_text("runs 101\u2013120 of 120")
     page.locator(_testid("runs-filter-status")).select_option("cancelled")
     expect(table).to_contain_text("no runs match")
     page.goto(f"{lab.url}/#/runs?kind=training")
@@ -447,7 +529,8 @@ def _check_job_forms(lab: Lab, page: Page) -> Path:
 
 def test_runs_page_through_many_runs_and_compare_two(lab: Lab, page: Page, tmp_path: Path) -> None:
     ids = _seed_training_runs(lab.store, 120, with_elbo=(3, 4))
-    shots = [_page_and_filter(lab, page, ids), _compare(lab, page, ids[3], ids[4])]
+    shots = [_page_and_filter(lab, page, ids), *_sort_group_and_keep_the_filter(lab, page, ids)]
+    shots.append(_compare(lab, page, ids[3], ids[4]))
 
     # a training run's page plots its ELBO; the jobs page checks the training form's limits
     page.goto(f"{lab.url}/#/runs/{ids[4]}")

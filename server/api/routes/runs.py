@@ -109,6 +109,13 @@ def list_runs(
     return RunPage(runs=[RunOut.model_validate(r) for r in runs], limit=limit, offset=offset, total=total or 0)
 
 
+@router.get("/summary-keys", response_model=list[str])
+def get_summary_keys(store: StoreDep, kind: db.RunKind | None = None) -> list[str]:
+    """The summary metrics runs (of ``kind``) have, sorted: the columns the runs table can show
+    and sort by (``sort=summary.<key>``)."""
+    return store.summary_keys(kind)
+
+
 @router.get("/groups", response_model=RunGroups)
 def group_runs(
     store: StoreDep,
@@ -295,6 +302,14 @@ def get_extractions(store: StoreDep, run_id: IdPath) -> list[ExtractionOut]:
         for t in towers
         for e in t.extractions
     ]
+
+
+@router.get("/{run_id}/dependents", response_model=list[RunOut], responses=_NOT_FOUND)
+def get_dependents(store: StoreDep, run_id: IdPath) -> list[RunOut]:
+    """The runs that use this one: games that played its model, trainings that learnt from it,
+    an evaluation's pools and cells (what deleting it would leave without their source)."""
+    store.get_run(run_id)
+    return [RunOut.model_validate(store.get_run(i)) for i in store.dependents(run_id)]
 
 
 @router.get("/{run_id}/beliefs", response_model=list[PushBeliefsOut], responses=_NOT_FOUND)
