@@ -30,6 +30,7 @@ from server.access import TokenGate
 from server.api.routes import jobs as jobs_routes
 from server.api.routes import lab, models, runs, viewers
 from server.api.routes import sessions as sessions_routes
+from server.csp import ContentSecurityPolicy
 from server.jobs import JobError, JobManager
 from server.live.events import LiveSink
 from server.live.hub import LiveHub
@@ -138,6 +139,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     if settings.frontend_dir.is_dir():
         app.mount("/", StaticFiles(directory=Path(settings.frontend_dir), html=True), name="dashboard")
+    app.add_middleware(ContentSecurityPolicy)
     if settings.token is not None:
         app.add_middleware(TokenGate, token=settings.token.get_secret_value())
     return app

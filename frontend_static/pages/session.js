@@ -22,17 +22,23 @@ function viewerFrame(name, url, title, testid) {
       h("p", { class: "muted" }, "The server runs without live viewers (JENGA_VIEWERS=false)."),
     );
   }
-  const key = `jenga.viewer.${name}.hidden`;
+  // hidden until asked for (a viewer renders in software on most lab machines); the choice is kept
+  const key = `jenga.viewer.${name}.shown`;
   const slot = h("div", { class: "viewer-slot" });
   const toggle = h("button", { type: "button", class: "link small", testid: `${testid}-toggle` });
   const draw = () => {
-    const hidden = localStorage.getItem(key) === "1";
-    toggle.textContent = hidden ? `show ${name}` : `hide ${name}`;
+    const shown = localStorage.getItem(key) === "1";
+    toggle.textContent = shown ? `hide ${name}` : `show ${name}`;
     fill(
       slot,
-      hidden
-        ? h("div", { class: "viewer-off small", testid: `${testid}-hidden` }, `${name} hidden (saves this machine's CPU)`)
-        : h("iframe", { src: url, title, testid, allow: "fullscreen", referrerpolicy: "no-referrer" }),
+      shown
+        ? h("iframe", { src: url, title, testid, allow: "fullscreen", referrerpolicy: "no-referrer" })
+        : h(
+            "div",
+            { class: "viewer-off small", testid: `${testid}-hidden` },
+            h("button", { type: "button", testid: `${testid}-show`, onclick: () => toggle.click() }, `show ${name}`),
+            ` (${title}; hidden to save this machine's CPU)`,
+          ),
     );
   };
   toggle.addEventListener("click", () => {

@@ -183,6 +183,7 @@ def page(browser: Browser) -> Iterator[Page]:
     yield pg
     context.close()
     assert not errors, f"the dashboard threw: {errors}"
+    assert not outside, f"requests left the loopback address: {outside}"
 
 
 def _testid(name: str) -> str:
@@ -223,8 +224,13 @@ def _check_viewer_frames(lab: Lab, page: Page) -> None:
         expect(page.locator(_testid("rerun-frame-off"))).to_contain_text("viewer off")
         return
     info = page.request.get(f"{lab.url}/api/v1/lab").json()
-    assert info["viser_url"] and page.locator(_testid("viser-frame")).get_attribute("src") == info["viser_url"]
-    assert info["rerun_url"] and page.locator(_testid("rerun-frame")).get_attribute("src") == info["rerun_url"]
+    assert info["viser_url"].startswith("/viewers/") and info["rerun_url"].startswith("/viewers/")  # through the lab
+    for name in ("viser-frame", "rerun-frame"):  # hidden until asked for
+        expect(page.locator(_testid(f"{name}-hidden"))).to_be_visible()
+        expect(page.locator(_testid(name))).to_have_count(0)
+        page.locator(_testid(f"{name}-show")).click()
+    assert page.locator(_testid("viser-frame")).get_attribute("src") == info["viser_url"]
+    assert page.locator(_testid("rerun-frame")).get_attribute("src") == info["rerun_url"]
 
 
 def _check_viser_loaded(lab: Lab, page: Page) -> None:
@@ -339,7 +345,7 @@ def _open_run(lab: Lab, page: Page, run_id: int) -> list[Path]:
         rrd = page.request.get(href if href.startswith("http") else f"{lab.url}{href}")
         assert rrd.ok and len(rrd.body()) > 0
         replay = page.locator(_testid("run-replay-link"))
-        expect(replay).to_have_attribute("href", re.compile(r"^http://127\.0\.0\.1:\d+/"))
+        expect(replay).to_have_attribute("href", re.compile(r"^/viewers/rerun/\?url="))  # through the lab
     return [runs_shot, lab.shot(page, "run")]
 
 
@@ -409,7 +415,8 @@ def _seed_training_runs(store: TrialStore, n: int, with_elbo: tuple[int, ...]) -
     ELBO points."""
     ids = []
     for k in range(n):
-        run = store.open_run(db.RunKind.TRAINING, {"samples": 100 + k, "config": {"group": k % 3}}, seed=k)
+        params = {"samples": 100 + k, "config": {"group": k % 3}, "batch": 1}  # batch: these runs only
+        run = store.open_run(db.RunKind.TRAINING, params, seed=k)
         if k in with_elbo:
             for step in range(50):
                 store.log_metric(run, "elbo", -1000.0 / (1 + step * (k - 2)), step, db.StepKind.ITERATION)
@@ -423,7 +430,7 @@ def _sort_group_and_keep_the_filter(lab: Lab, page: Page, ids: list[int]) -> lis
     """A metric column sorts (twice: the other way); the parameter text survives the other
     controls and lives in the URL; runs grouped by a parameter show a metric's mean per group."""
     best = max(range(len(ids)), key=lambda k: ((k * 37) % 101, ids[k]))
-    page.goto(f"{lab.url}/#/runs?kind=training&cols=elbo_final,wall_s")
+    page.goto(f"{lab.url}/#/runs?kind=training&param=batch%3D1&cols=elbo_final,wall_s")
     page.locator(_testid("runs-sort-elbo_final")).click()
     expect(page).to_have_url(re.compile(r"sort=summary\.elbo_final"))
     first = page.locator(f"{_testid('runs-table')} tbody tr").first
@@ -432,15 +439,15 @@ def _sort_group_and_keep_the_filter(lab: Lab, page: Page, ids: list[int]) -> lis
     shots = [lab.shot(page, "runs-sorted")]
     page.locator(_testid("runs-sort-elbo_final")).click()  # again: ascending
     expect(page.locator(_testid("runs-sort-elbo_final"))).to_contain_text("\u25b2")
-    page.locator(_testid("runs-filter-param")).fill("config.group=1")
+    page.locator(_testid("runs-filter-param")).fill("batch=1; config.group=1")
     page.locator(_testid("runs-filter-status")).select_option("finished")  # another control, not Apply
     expect(page).to_have_url(re.compile(r"param=config\.group%3D1"))
-    expect(page.locator(_testid("runs-filter-param"))).to_have_value("config.group=1")
+    expect(page.locator(_testid("runs-filter-param"))).to_have_value("batch=1; config.group=1")
     expect(page.locator(_testid("runs-range"))).to_have_attribute("data-total", "40")
     page.reload()  # the view is a link
-    expect(page.locator(_testid("runs-filter-param"))).to_have_value("config.group=1")
+    expect(page.locator(_testid("runs-filter-param"))).to_have_value("batch=1; config.group=1")
     expect(page.locator(_testid("runs-range"))).to_contain_text("of 40")
-    page.goto(f"{lab.url}/#/runs?kind=training&group=config.group&gmetric=elbo_final")
+    page.goto(f"{lab.url}/#/runs?kind=training&param=batch%3D1&group=config.group&gmetric=elbo_final")
     groups = page.locator(f"{_testid('runs-groups-table')} tbody tr")
     expect(groups).to_have_count(3)
     expect(groups.first).to_contain_text("40")
@@ -452,7 +459,7 @@ def _sort_group_and_keep_the_filter(lab: Lab, page: Page, ids: list[int]) -> lis
 def _page_and_filter(lab: Lab, page: Page, ids: list[int]) -> Path:
     """Pages 1, 2, 3 of 50 training runs each (oldest first): 50, 50, 20 runs, in order; then
     a status no run has, then a parameter value."""
-    page.goto(f"{lab.url}/#/runs?kind=training&order=oldest")
+    page.goto(f"{lab.url}/#/runs?kind=training&param=batch%3D1&order=oldest")
     table = page.locator(_testid("runs-table"))
     expect(table.locator("tbody tr")).to_have_count(50)
     expect(page.locator(_testid(f"run-row-{ids[0]}"))).to_be_visible()
@@ -467,8 +474,8 @@ def _page_and_filter(lab: Lab, page: Page, ids: list[int]) -> Path:
     expect(page.locator(_testid("runs-range"))).to_have_text("runs 101\u2013120 of 120")
     page.locator(_testid("runs-filter-status")).select_option("cancelled")
     expect(table).to_contain_text("no runs match")
-    page.goto(f"{lab.url}/#/runs?kind=training")
-    page.locator(_testid("runs-filter-param")).fill("samples=107")
+    page.goto(f"{lab.url}/#/runs?kind=training&param=batch%3D1")
+    page.locator(_testid("runs-filter-param")).fill("batch=1; samples=107")
     page.locator(_testid("runs-filters")).locator("button[type=submit]").click()
     expect(table.locator("tbody tr")).to_have_count(1)
     expect(page.locator(_testid(f"run-row-{ids[7]}"))).to_be_visible()
@@ -477,7 +484,7 @@ def _page_and_filter(lab: Lab, page: Page, ids: list[int]) -> Path:
 
 def _compare(lab: Lab, page: Page, a: int, b: int) -> Path:
     """Tick two training runs, compare them: both ELBO curves on one chart."""
-    page.goto(f"{lab.url}/#/runs?kind=training&order=oldest")
+    page.goto(f"{lab.url}/#/runs?kind=training&param=batch%3D1&order=oldest")
     page.locator(_testid(f"run-select-{a}")).check()
     page.locator(_testid(f"run-select-{b}")).check()
     expect(page.locator(_testid("runs-compare"))).to_have_text("Compare selected (2)")

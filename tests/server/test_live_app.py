@@ -21,11 +21,14 @@ def test_a_session_is_shown_in_viser_and_its_run_saved_for_rerun(tmp_path: Path)
     app = create_app(settings)
     with TestClient(app) as client:
         lab = client.get("/api/v1/lab").json()
-        assert lab["viser_url"].startswith("http://127.0.0.1:")
-        assert "url=rerun%2Bhttp" in lab["rerun_url"]
-        # both viewers answer on loopback
-        assert httpx.get(lab["viser_url"], timeout=10).status_code == 200
-        assert httpx.get(lab["rerun_url"], timeout=10).status_code == 200
+        assert lab["viser_url"] == "/viewers/viser/"
+        assert lab["rerun_url"].startswith("/viewers/rerun/") and "url=rerun%2Bhttp" in lab["rerun_url"]
+        # both viewers answer through the lab, under its content security policy
+        for url in (lab["viser_url"], lab["rerun_url"]):
+            page = client.get(url)
+            assert page.status_code == 200 and "default-src 'self'" in page.headers["content-security-policy"]
+        # and on loopback themselves
+        assert httpx.get(app.state.viser_url, timeout=10).status_code == 200
 
         sid = client.post("/api/v1/sessions", json={"seed": 2}).json()["id"]
         app.state.sessions.get(sid).ready.result(timeout=WAIT_S)

@@ -25,6 +25,7 @@ from pydantic import SecretStr
 from websockets.typing import Subprotocol
 
 from server.api.routes.viewers import PRIVATE, _headers, proxied_viewer_urls
+from server.csp import LAB_POLICY
 from server.settings import Settings
 from tests.server.test_dashboard_browser import CHROMIUM, _free_port, _serve, _stop
 
@@ -88,7 +89,7 @@ def test_with_the_token_both_viewers_come_through(lab: Lab) -> None:
     assert len(message) > 0  # viser's first state message, through the proxy
     rerun = httpx.get(lab.url + "/viewers/rerun/", headers=BEARER)
     assert rerun.status_code == 200 and b"re_viewer.js" in rerun.content
-    assert rerun.headers["content-security-policy"] == "connect-src 'self'"
+    assert rerun.headers["content-security-policy"] == LAB_POLICY
     assert httpx.get(lab.url + "/viewers/rerun/re_viewer_bg.wasm", headers=BEARER).content[:4] == b"\0asm"
     info = httpx.get(lab.url + "/api/v1/lab", headers=BEARER).json()
     assert info["viser_url"] == "/viewers/viser/"
@@ -117,12 +118,12 @@ def test_a_browser_with_the_token_sees_both_viewers_through_the_lab(lab: Lab) ->
             page.goto(f"{lab.url}/?token={TOKEN}")  # the first visit sets the lab's cookie
             page.goto(lab.url + info["viser_url"])
             expect(page.get_by_text("Connected")).to_be_visible(timeout=LOAD_MS)
-            elsewhere: list[str] = []
-            page.on("request", lambda r: None if r.url.startswith(lab.url) else elsewhere.append(r.url))
+            reached: list[str] = []  # outside requests that got an answer
+            page.on("requestfinished", lambda r: None if r.url.startswith(lab.url) else reached.append(r.url))
             with page.expect_response(lambda r: "MessageProxyService/ReadMessages" in r.url, timeout=LOAD_MS) as grpc:
                 page.goto(lab.url + info["rerun_url"])
             assert grpc.value.status == 200
-            # fonts are the page's only outside request left; analytics and release checks are blocked
-            assert all(url.startswith("https://fonts.") for url in elsewhere), elsewhere
+            # the lab's policy blocks fonts, analytics and release checks before they leave
+            assert reached == []
         finally:
             browser.close()

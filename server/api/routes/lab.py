@@ -6,17 +6,18 @@ from fastapi import APIRouter, Request
 
 from jenga_core.concepts.concept import Concept
 from server.api.routes.viewers import proxied_viewer_urls
-from server.deps import SettingsDep, StoreDep
+from server.deps import StoreDep
 from server.schemas import LabOut
 
 router = APIRouter(prefix="/lab", tags=["lab"])
 
 
 @router.get("", response_model=LabOut)
-def lab(request: Request, store: StoreDep, settings: SettingsDep) -> LabOut:
+def lab(request: Request, store: StoreDep) -> LabOut:
     viser_url, rerun_url = request.app.state.viser_url, request.app.state.rerun_url
-    if settings.token is not None and viser_url is not None:
-        # a lab behind its token shows the viewers through its own address, behind the same token
+    if viser_url is not None:
+        # the viewers are shown through the lab's own address, in every mode: under its content
+        # security policy (nothing fetched from elsewhere) and, with a token, behind it
         viser_url, rerun_url = proxied_viewer_urls(str(request.base_url), request.app.state.rerun_base)
     return LabOut(
         version=request.app.version,

@@ -21,9 +21,9 @@ from jenga_core.experiments.play import mean_ci95
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
 from jenga_core.store.store import StoreError, UnknownRunError
+from server.api.routes.viewers import proxied_replay_url
 from server.deps import StoreDep
 from server.jobs import RECORDING_KIND
-from server.live.rerun_log import replay_url
 from server.schemas import (
     ArtifactOut,
     ErrorOut,
@@ -259,7 +259,8 @@ def get_replay(store: StoreDep, request: Request, run_id: IdPath) -> ReplayOut:
     _recording(store, run_id)
     rrd_url = str(request.url_for("get_recording", run_id=run_id))
     base = request.app.state.rerun_base
-    return ReplayOut(rrd_url=rrd_url, viewer_url=replay_url(base, rrd_url) if base else None)
+    # rerun's viewer through the lab's own address (its content security policy, its token)
+    return ReplayOut(rrd_url=rrd_url, viewer_url=proxied_replay_url(rrd_url) if base else None)
 
 
 @router.get("/{run_id}/samples", response_model=SamplePage, responses=_NOT_FOUND)

@@ -1,8 +1,9 @@
 """``/viewers/...``: the live viewers (viser, rerun) through the lab's own address, behind its token.
 
-The viewers always listen on loopback and have no access control of their own. A lab bound to a
-public address (with ``JENGA_TOKEN``) reaches them only through these routes, which the token
-gate (server/access.py) stands in front of like any other:
+The viewers always listen on loopback and have no access control of their own. The dashboard
+embeds them through these routes in every mode, under the lab's content security policy
+(server/csp.py: nothing fetched from elsewhere); a lab bound to a public address (with
+``JENGA_TOKEN``) reaches them only here, behind the token gate (server/access.py):
 
 - ``/viewers/viser/`` is viser's page and ``/viewers/viser`` its websocket (viser's client opens
   its websocket at its page's own address);
@@ -28,6 +29,8 @@ from fastapi import APIRouter, HTTPException, Request, WebSocket, WebSocketDisco
 from starlette.background import BackgroundTask
 from starlette.responses import StreamingResponse
 
+from server.csp import LAB_POLICY
+
 router = APIRouter(include_in_schema=False)
 
 HOP_BY_HOP = frozenset(
@@ -46,8 +49,6 @@ HOP_BY_HOP = frozenset(
         "date",
     }
 )
-SELF_ONLY = "connect-src 'self'"
-"""The Content-Security-Policy of rerun's pages through the lab: fetches to the lab's own address only."""
 PRIVATE = frozenset({"authorization", "cookie", "set-cookie"})
 """Headers that stay between the browser and the lab: the token never reaches a viewer."""
 
@@ -61,6 +62,11 @@ def proxied_viewer_urls(base: str, rerun_base: str | None) -> tuple[str, str | N
     scheme = "rerun+https" if base.startswith("https://") else "rerun+http"
     source = f"{scheme}://{base.split('://', 1)[1].rstrip('/')}/proxy"
     return viser, f"/viewers/rerun/?url={quote(source, safe='')}"
+
+
+def proxied_replay_url(rrd_url: str) -> str:
+    """rerun's web viewer through the lab, opening the saved recording at ``rrd_url``."""
+    return f"/viewers/rerun/?url={quote(rrd_url, safe='')}"
 
 
 def _upstream(request: Request, name: str) -> str:
@@ -150,9 +156,10 @@ async def viser_socket(socket: WebSocket) -> None:
 
 @router.get("/viewers/rerun/{path:path}")
 async def rerun_page(request: Request, path: str) -> StreamingResponse:
-    # rerun's page would also call out (usage analytics, release checks): it may reach the lab only
+    # rerun's page would also call out (usage analytics, release checks): the lab's policy
+    # (server/csp.py), which replaces any the viewer sends, lets it reach the lab only
     url = f"{_upstream(request, 'rerun')}/{path}"
-    return await _forward(request, url, extra={"content-security-policy": SELF_ONLY})
+    return await _forward(request, url, extra={"content-security-policy": LAB_POLICY})
 
 
 @router.api_route("/rerun.{service}/{method}", methods=["POST", "OPTIONS"])
