@@ -175,10 +175,11 @@ class CellFolder:
         """The folder's ``grid.json`` (preset, config, fingerprint), or None before the first run."""
         return _read(self.root / GRID_FILE)
 
-    def claim(self, preset: str | None, config: dict[str, Any], fp: str) -> None:
+    def claim(self, preset: str | None, config: dict[str, Any], fp: str, *, widen: bool = True) -> None:
         """Make the folder the grid of ``config`` computed as ``fp``: write ``grid.json`` if it has
-        none, or widen it to the methods and attempts ``config`` adds; raise
-        :class:`CellFolderError` if it holds another config's or science's cells."""
+        none, or widen it to the methods and attempts ``config`` adds (unless ``widen`` is False,
+        as for a run that checks one cell); raise :class:`CellFolderError` if it holds another
+        config's or science's cells."""
         grid = self.grid()
         if grid is None:
             doc = {"preset": preset, "config": config, "fingerprint": fp}
@@ -189,6 +190,8 @@ class CellFolder:
                 f"{self.root} holds cells computed as {grid.get('fingerprint')!r}; this code computes {fp!r}"
                 " (another science version, preset config or MuJoCo): give another folder"
             )
+        if not widen:
+            return
         old = dict(grid.get("config") or {})
         methods = [*old.get("methods", []), *(m for m in config.get("methods", []) if m not in old.get("methods", []))]
         attempts = max(int(old.get("attempts", 0)), int(config.get("attempts", 0)))

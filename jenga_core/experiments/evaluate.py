@@ -679,7 +679,7 @@ class Evaluation:
         folder = CellFolder(Path(req.cells)) if req.cells is not None else None
         stored: dict[tuple[str, int, int], CellDocument] = {}
         if folder is not None:
-            folder.claim(req.preset, asdict(config), fp)
+            folder.claim(req.preset, asdict(config), fp, widen=req.only is None)
             stored = {d.key: d for d in folder.cells()}
         keys = [req.only] if req.only is not None else [k for k in grid_keys(config) if k not in stored]
         pools = self._finished_pools()

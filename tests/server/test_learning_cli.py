@@ -157,7 +157,9 @@ def test_evaluate_fills_a_cell_folder_checks_a_cell_and_assembles_it(tmp_path: P
     tampered = run_jenga(one, tmp_path)
     assert tampered.returncode == 1 and "NOT the same" in tampered.stdout
 
-    assembled = one_json_object(run_jenga(["evaluate", "--assemble", str(cells), "--json"], tmp_path).stdout)
+    assembling = run_jenga(["evaluate", "--assemble", str(cells), "--json"], tmp_path)
+    assert assembling.returncode == 0, assembling.stderr
+    assembled = one_json_object(assembling.stdout)
     assert assembled["cells"] == 3 and assembled["missing"] == 0
     assert (cells / "README.md").is_file() and (cells / "curve.png").is_file() and (cells / "curve.csv").is_file()
     bad = run_jenga(["evaluate", "--preset", "ci", "--cell", "mixture:30"], tmp_path)

@@ -86,6 +86,9 @@ def test_documents_are_written_whole_and_read_back(tmp_path: Path) -> None:
 def test_a_folder_refuses_cells_of_other_science_and_widens_to_more_of_its_grid(tmp_path: Path) -> None:
     folder = CellFolder(tmp_path)
     folder.claim("ci", asdict(replace(CONFIG, methods=("mixture",), attempts=1)), FP)
+    folder.claim("ci", asdict(CONFIG), FP, widen=False)  # checking one cell leaves the grid as it is
+    narrow = folder.grid()
+    assert narrow is not None and narrow["config"]["methods"] == ["mixture"] and narrow["config"]["attempts"] == 1
     folder.claim("ci", asdict(CONFIG), FP)
     grid = folder.grid()
     assert grid is not None and grid["config"]["methods"] == ["mixture", "hma"] and grid["config"]["attempts"] == 2
