@@ -87,7 +87,8 @@ export function parseField(spec, raw, label) {
   }
   if (spec.enum && !spec.enum.includes(text)) return { error: `${label} must be one of ${spec.enum.join(", ")}` };
   if (spec.pattern && !new RegExp(spec.pattern).test(text)) {
-    return { error: `${label} must match ${spec.pattern}` };
+    // in words: the field's own description, not its regular expression
+    return { error: spec.description ? `${label}: ${spec.description}, not "${text}"` : `${label}: "${text}" is not of the expected form` };
   }
   if (spec.maxLength !== undefined && text.length > spec.maxLength) {
     return { error: `${label}: at most ${spec.maxLength} characters` };

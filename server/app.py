@@ -67,7 +67,7 @@ def create_app(settings: Settings) -> FastAPI:
             stack.callback(store.close)
             await asyncio.to_thread(_import_shipped_curve, store, settings)
             sinks: list[LiveSink] = []
-            app.state.viser_url = app.state.rerun_url = app.state.rerun_base = None
+            app.state.viser_url = app.state.rerun_url = app.state.rerun_base = app.state.viser_view = None
             app.state.viewer_upstreams = {}
             rrd_path: Callable[[int], Path] | None = None
             if settings.viewers:
@@ -76,6 +76,7 @@ def create_app(settings: Settings) -> FastAPI:
                 stack.callback(rerun_log.close)
                 sinks += [viser_view, rerun_log]
                 app.state.viser_url, app.state.rerun_url = viser_view.url, rerun_log.viewer_url
+                app.state.viser_view = viser_view
                 app.state.rerun_base = rerun_log.viewer_base
                 app.state.viewer_upstreams = _viewer_upstreams(viser_view, rerun_log)
                 app.state.viewer_client = httpx.AsyncClient(timeout=httpx.Timeout(30.0, read=None))

@@ -266,8 +266,9 @@ def _model_for_bench(spec: str) -> Any:
 
 
 def _bench_pushes(args: argparse.Namespace) -> list[Any]:
-    """Recorded pushes for the inference bench: from the trial database's explorations, or a
-    short exploration of one tower simulated here when the database has none."""
+    """Recorded pushes for the inference bench: from the trial database's explorations (finished,
+    or stopped part-way: their pushes are whole), else, or when they hold too few long pushes,
+    from towers explored here (seeds 0, 1, ...) until there are enough."""
     import numpy as np
 
     from jenga_core.bench.inference import pick_pushes
@@ -276,13 +277,31 @@ def _bench_pushes(args: argparse.Namespace) -> list[Any]:
     from jenga_core.store.schema import RunKind, RunStatus
 
     store = open_store()
-    runs = args.runs or [r.id for r in store.list_runs(kind=RunKind.EXPLORATION, status=RunStatus.FINISHED, limit=50)]
+    ended = (RunStatus.FINISHED, RunStatus.INTERRUPTED, RunStatus.CANCELLED)
+    runs = args.runs or [
+        r.id for status in ended for r in store.list_runs(kind=RunKind.EXPLORATION, status=status, limit=50)
+    ]
+    rng = np.random.default_rng(args.seed)
     if runs:
-        data = TransitionSet.from_store(store, runs)
-    else:
-        print("no exploration in the trial database: simulating one tower (seed 0, 10 pushes)", file=sys.stderr)
-        data = TransitionSet.from_pushes(explore_tower(0, ExplorationConfig(max_pushes=10)).pushes)
-    return pick_pushes(data, args.pushes, np.random.default_rng(args.seed), min_steps=args.max_steps)
+        try:
+            recorded = TransitionSet.from_store(store, sorted(runs))
+            return pick_pushes(recorded, args.pushes, rng, min_steps=args.max_steps)
+        except ValueError as exc:
+            if args.runs:
+                raise SystemExit(f"jenga: runs {args.runs}: {exc}") from exc
+    pushes: list[Any] = []
+    for seed in range(BENCH_TOWERS):
+        print(f"the trial database has too few long pushes: exploring tower {seed} here", file=sys.stderr)
+        pushes += explore_tower(seed, ExplorationConfig()).pushes
+        try:
+            return pick_pushes(TransitionSet.from_pushes(pushes), args.pushes, rng, min_steps=args.max_steps)
+        except ValueError:
+            continue
+    raise SystemExit(f"jenga: {BENCH_TOWERS} towers gave fewer than {args.pushes} pushes of {args.max_steps} samples")
+
+
+BENCH_TOWERS = 5
+"""Towers ``jenga bench inference`` explores at most when the trial database has too few pushes."""
 
 
 def cmd_bench_inference(args: argparse.Namespace) -> int:

@@ -189,6 +189,9 @@ class SessionOut(BaseModel):
     """The job the session is running, if any."""
     tower: TowerOut | None
     error: str | None
+    viser_url: str | None = Field(
+        default=None, description="viser through the lab, its camera framing this session's tower (viewers on)"
+    )
 
 
 class LiveState(BaseModel):
@@ -244,7 +247,11 @@ class GamesCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     session_id: RowId
-    model: str = Field(default="shipped", pattern=r"^(shipped|oracle|exploration|[0-9]{1,12})$")
+    model: str = Field(
+        default="shipped",
+        pattern=r"^(shipped|oracle|exploration|[0-9]{1,12})$",
+        description="shipped, oracle, exploration, or a finished training run's id",
+    )
     """``shipped`` or a finished training run's id; or no model, on a sim session: ``oracle`` (perfect
     knowledge of the simulated tower: the reference ceiling) or ``exploration`` (the paper's base
     exploration policy)."""

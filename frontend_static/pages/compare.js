@@ -1,5 +1,6 @@
-// #/compare?runs=1,2,3: runs side by side. Their facts, scores (game runs: blocks placed per
-// tower) and the parameters where they differ; a metric's curves (e.g. training ELBO) of every
+// #/compare?runs=1,2,3[&baseline=2]: runs side by side. Their facts, scores (game runs: blocks
+// placed per tower), summary metrics with each run's difference from a baseline run, and the
+// parameters where they differ (all on request); a metric's curves (e.g. training ELBO) of every
 // chosen run on one chart, and the game scores on another.
 
 import { api } from "../api.js";
@@ -25,6 +26,8 @@ export function render(root, route, lab) {
   const chartSlot = h("div", { testid: "compare-chart-slot" });
   const scoreSlot = h("div", { testid: "compare-scores-slot" });
   const paramSlot = h("div", { testid: "compare-params-slot" });
+  const summarySlot = h("div", { testid: "compare-summary-slot" });
+  const baselineId = Number(route.query.get("baseline")) || ids[0];
   root.append(
     h("h1", { testid: "compare-page" }, "Compare runs"),
     card(
@@ -46,7 +49,7 @@ export function render(root, route, lab) {
       ),
     ),
     h("div", { class: "grid-2" }, card("Metric curves", {}, chartSlot), card("Game scores (blocks placed)", {}, scoreSlot)),
-    card("Side by side", {}, tableSlot, h("h3", {}, "Parameters"), h("label", { class: "check small" }, allParams, " show every parameter (not only those that differ)"), paramSlot),
+    card("Side by side", {}, tableSlot, h("h3", {}, "Summary metrics against a baseline"), summarySlot, h("h3", {}, "Parameters"), h("label", { class: "check small" }, allParams, " show every parameter (not only those that differ)"), paramSlot),
   );
   if (ids.length < 1) {
     fill(tableSlot, h("p", { class: "muted" }, "choose two or more runs"));
@@ -129,6 +132,7 @@ export function render(root, route, lab) {
     };
     allParams.addEventListener("change", drawTable);
     drawTable();
+    drawSummary(runs);
 
     // the game scores: score per tower, one series a run
     const games = runs.map((r, i) => [r, scores[i]]).filter(([, s]) => s && s.length);
@@ -172,6 +176,40 @@ export function render(root, route, lab) {
             logX: key.startsWith("score/"),
           })
         : h("p", { class: "muted", testid: "compare-chart-empty" }, `none of these runs recorded "${key}"`),
+    );
+  }
+
+  /** Every summary metric of the runs, and each run's difference from the baseline run. */
+  function drawSummary(runs) {
+    const base = runs.find((r) => r.id === baselineId) ?? runs[0];
+    const keys = [...new Set(runs.flatMap((r) => Object.keys(r.summary ?? {})))].sort();
+    const chooser = h(
+      "select",
+      {
+        testid: "compare-baseline",
+        onchange: (e) => lab.navigate(`/compare?runs=${ids.join(",")}&baseline=${e.target.value}${keyInput.value ? `&metric=${encodeURIComponent(keyInput.value)}` : ""}`),
+      },
+      runs.map((r) => h("option", { value: String(r.id), selected: r.id === base.id }, `run ${r.id}`)),
+    );
+    const cell = (r, k) => {
+      const v = r.summary?.[k];
+      const b = base.summary?.[k];
+      if (v === undefined) return "—";
+      if (r.id === base.id || b === undefined) return num(v, 4);
+      const d = v - b;
+      return h("span", {}, num(v, 4), " ", h("span", { class: d > 0 ? "delta up" : d < 0 ? "delta down" : "delta", testid: `delta-${r.id}-${k}` }, `(${d > 0 ? "+" : ""}${num(d, 3)})`));
+    };
+    fill(
+      summarySlot,
+      h("label", { class: "field inline" }, h("span", { class: "label" }, "Baseline"), chooser),
+      keys.length
+        ? h(
+            "table",
+            { class: "table compare", testid: "compare-summary" },
+            h("thead", {}, h("tr", {}, h("th", {}, ""), runs.map((r) => h("th", {}, r.id === base.id ? `run #${r.id} (baseline)` : `run #${r.id}`)))),
+            h("tbody", {}, keys.map((k) => h("tr", {}, h("th", {}, h("code", {}, k)), runs.map((r) => h("td", {}, cell(r, k)))))),
+          )
+        : h("p", { class: "muted small" }, "these runs have no summary metrics"),
     );
   }
 

@@ -165,7 +165,9 @@ export function render(root, route, lab) {
               "",
               (j) =>
                 TERMINAL.has(j.status)
-                  ? (j.error ?? "")
+                  ? j.status === "failed"
+                    ? h("span", { class: "error small" }, j.error ?? "failed")
+                    : h("span", { class: "muted small" }, j.status === "interrupted" ? "the lab stopped" : j.status === "cancelled" ? "cancelled" : "")
                   : h(
                       "button",
                       {

@@ -169,6 +169,8 @@ export function render(root, route, lab) {
     const recordingSlot = h("div", { testid: "run-recording" });
     const params = flatten(run.params);
 
+    // explorations and games push blocks on a session; trainings and evaluations do not
+    const pushing = run.kind === "exploration" || run.kind === "game";
     const nextSlot = h("div", { testid: "run-next" });
     const beliefsSlot = h("div", { testid: "run-beliefs" });
     fill(
@@ -186,7 +188,7 @@ export function render(root, route, lab) {
               ["Experiment", run.experiment],
               ["Kind", run.kind],
               ["Status", pill(run.status)],
-              ["Session", run.session],
+              ...(pushing ? [["Session", run.session]] : []),
               ["Seed", run.seed ?? "—"],
               ["Code", run.code_version],
               ["Created", when(run.created_at)],
@@ -203,8 +205,10 @@ export function render(root, route, lab) {
       ),
       card("Metrics", {}, metricsSlot),
       run.kind === "game" ? card("Belief over concepts along each push (Fig. 5)", {}, beliefsSlot) : null,
-      card("Pushes and samples", {}, samplesSlot),
-      h("div", { class: "grid-2" }, card("Extractions", {}, extractionsSlot), card("Artifacts", {}, artifactsSlot)),
+      pushing ? card("Pushes and samples", {}, samplesSlot) : null,
+      pushing
+        ? h("div", { class: "grid-2" }, card("Extractions", {}, extractionsSlot), card("Artifacts", {}, artifactsSlot))
+        : card("Artifacts", {}, artifactsSlot),
       card(
         `Parameters (${params.length})`,
         {},
@@ -228,8 +232,10 @@ export function render(root, route, lab) {
     if (run.kind === "game") drawBeliefs(run, beliefsSlot);
     drawJob(run, jobSlot);
     drawMetrics(run, metricsSlot);
-    drawSamples(run, samplesSlot);
-    drawExtractions(run, extractionsSlot, scoresSlot);
+    if (pushing) {
+      drawSamples(run, samplesSlot);
+      drawExtractions(run, extractionsSlot, scoresSlot);
+    }
     drawArtifacts(run, artifactsSlot, recordingSlot);
   }
 

@@ -13,7 +13,7 @@ const TERMINAL = new Set(["finished", "failed", "cancelled", "interrupted"]);
 
 /** An embedded viewer (viser, rerun) with a hide/show switch: a hidden viewer's frame is
  * removed (no rendering, no connection), and the choice is remembered in this browser. */
-function viewerFrame(name, url, title, testid) {
+function viewerFrame(name, url, title, testid, current = () => url) {
   if (!url) {
     return h(
       "div",
@@ -32,7 +32,7 @@ function viewerFrame(name, url, title, testid) {
     fill(
       slot,
       shown
-        ? h("iframe", { src: url, title, testid, allow: "fullscreen", referrerpolicy: "no-referrer" })
+        ? h("iframe", { src: current(), title, testid, allow: "fullscreen", referrerpolicy: "no-referrer" })
         : h(
             "div",
             { class: "viewer-off small", testid: `${testid}-hidden` },
@@ -47,7 +47,7 @@ function viewerFrame(name, url, title, testid) {
     draw();
   });
   draw();
-  return h(
+  const el = h(
     "div",
     { class: "viewer" },
     slot,
@@ -58,6 +58,12 @@ function viewerFrame(name, url, title, testid) {
       toggle,
     ),
   );
+  /** Draw the frame again if it shows another address than `current()` gives now. */
+  el.refresh = () => {
+    const frame = slot.querySelector("iframe");
+    if (frame && frame.getAttribute("src") !== current()) draw();
+  };
+  return el;
 }
 
 export function render(root, route, lab) {
@@ -68,6 +74,7 @@ export function render(root, route, lab) {
   let stream = null;
   let job = null; // the JobOut followed now
   let drawPending = false;
+  let viserUrl = null; // viser's address framing this session's tower, once the lab gives it
 
   // -- static frame ------------------------------------------------------------------------
   const statusSlot = h("span", {}, pill("…", "session-status"));
@@ -120,6 +127,8 @@ export function render(root, route, lab) {
     onSubmit: async (body) => follow(await api("/jobs/games", { method: "POST", body })),
   });
   gamesForm.querySelector('[name="model"]')?.setAttribute("list", "trained-models");
+  // viser's camera frames this session's tower once the lab says where it stands
+  const viserViewer = viewerFrame("viser", lab.info.viser_url, "viser: the live towers", "viser-frame", () => viserUrl ?? lab.info.viser_url);
   // arriving from a training run's "Play with this model": its id is the model to play
   const asked = route.query.get("model");
   const modelInput = gamesForm.querySelector('[name="model"]');
@@ -144,7 +153,8 @@ export function render(root, route, lab) {
         "Tower (viser)",
         { testid: "viser-card" },
         h("p", { class: "muted small" }, "Every live session's tower, side by side; the pushed block is highlighted."),
-        viewerFrame("viser", lab.info.viser_url, "viser: the live towers", "viser-frame"),
+        // viser's camera frames this session's tower once the lab says where it stands
+        viserViewer,
       ),
       card(
         "Current job",
@@ -177,7 +187,12 @@ export function render(root, route, lab) {
     fill(runLink, j.run_id ? h("a", { href: `#/runs/${j.run_id}`, testid: "job-run-link" }, `run ${j.run_id}`) : "");
     showProgress(j.progress);
     cancelBtn.disabled = TERMINAL.has(j.status);
-    fill(jobError, j.error ? errorBox(j.error, "job-error-message") : "");
+    // a user's cancel, or the lab stopping, is said as what it is, not shown as an error
+    const ended = j.status === "cancelled" ? "cancelled" : j.status === "interrupted" ? "interrupted: the lab stopped" : null;
+    fill(
+      jobError,
+      ended ? h("p", { class: "muted small", testid: "job-ended-note" }, ended) : j.error ? errorBox(j.error, "job-error-message") : "",
+    );
   }
 
   function showProgress(p) {
@@ -236,6 +251,10 @@ export function render(root, route, lab) {
 
   // -- the session ----------------------------------------------------------------------------
   function showSession(s) {
+    if (s.viser_url && s.viser_url !== viserUrl) {
+      viserUrl = s.viser_url;
+      viserViewer.refresh?.();
+    }
     fill(statusSlot, pill(s.status, "session-status"));
     fill(
       info,

@@ -54,6 +54,10 @@ def _hex_rgb(colour: str) -> RGB:
     return (int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16))
 
 
+DEFAULT_CAMERA = ((0.55, -0.6, 0.45), (0.0, 0.0, 0.13))
+"""The camera's position and look-at point (metres) that frame the first slot's tower."""
+
+
 @dataclass(frozen=True)
 class ViserViewConfig:
     """How towers are laid out and drawn.
@@ -152,8 +156,7 @@ class ViserView:
         scene = self._server.scene
         scene.set_up_direction("+z")
         scene.add_grid("/ground", width=2.0, height=2.0, cell_size=0.05, section_size=0.25)
-        self._server.initial_camera.position = (0.55, -0.6, 0.45)
-        self._server.initial_camera.look_at = (0.0, 0.0, 0.13)
+        self._server.initial_camera.position, self._server.initial_camera.look_at = DEFAULT_CAMERA
         self._publisher = threading.Thread(target=self._publish_loop, name="viser-view-publisher", daemon=True)
         self._publisher.start()
 
@@ -172,6 +175,17 @@ class ViserView:
     def url(self) -> str:
         """``http://host:port``: the viewer page (and, as ``ws://``, its websocket)."""
         return f"http://{self._host}:{self._port}"
+
+    def camera_for(self, session_id: str) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+        """Where a camera framing that session's tower stands and looks (metres, world frame):
+        the view's default framing moved to the tower's slot; None if the tower is not shown."""
+        with self._lock:
+            tower = self._towers.get(session_id)
+            if tower is None:
+                return None
+            x = tower.slot * self.config.spacing
+        (px, py, pz), (lx, ly, lz) = DEFAULT_CAMERA
+        return (px + x, py, pz), (lx + x, ly, lz)
 
     def node_name(self, session_id: str) -> str | None:
         """The scene node of that session's tower (``/sessions/<id>``), or None if not shown."""

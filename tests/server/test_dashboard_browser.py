@@ -229,7 +229,11 @@ def _check_viewer_frames(lab: Lab, page: Page) -> None:
         expect(page.locator(_testid(f"{name}-hidden"))).to_be_visible()
         expect(page.locator(_testid(name))).to_have_count(0)
         page.locator(_testid(f"{name}-show")).click()
-    assert page.locator(_testid("viser-frame")).get_attribute("src") == info["viser_url"]
+    # viser's camera frames this session's tower (the first one: the first slot)
+    session = page.request.get(f"{lab.url}/api/v1/sessions/1").json()
+    framed = session["viser_url"]
+    assert framed.startswith(info["viser_url"]) and "initialCameraLookAt=0.000,0.000,0.130" in framed
+    expect(page.locator(_testid("viser-frame"))).to_have_attribute("src", session["viser_url"])
     assert page.locator(_testid("rerun-frame")).get_attribute("src") == info["rerun_url"]
 
 
@@ -320,6 +324,8 @@ def _cancel(page: Page) -> None:
     expect(page.locator(_testid("games-form-error"))).to_contain_text("busy")
     page.locator(_testid("job-cancel")).click()
     expect(page.locator(_testid("job-status"))).to_have_attribute("data-status", "cancelled", timeout=JOB_MS)
+    expect(page.locator(_testid("job-ended-note"))).to_have_text("cancelled")  # a cancel, not an error
+    expect(page.locator(_testid("job-error-message"))).to_have_count(0)
     expect(page.locator(_testid("session-status"))).to_have_attribute("data-status", "idle", timeout=JOB_MS)
 
 
@@ -495,6 +501,9 @@ def _compare(lab: Lab, page: Page, a: int, b: int) -> Path:
     expect(chart).to_have_attribute("data-points", "100")
     expect(page.locator(_testid("compare-table"))).to_contain_text(f"run #{b}")
     expect(page.locator(_testid("compare-params"))).to_contain_text("samples")
+    # summary metrics against the baseline (the first run): the other run's difference
+    expect(page.locator(_testid("compare-summary"))).to_contain_text(f"run #{a} (baseline)")
+    expect(page.locator(_testid(f"delta-{b}-elbo_final"))).to_be_visible()
     return lab.shot(page, "compare")
 
 
@@ -512,6 +521,7 @@ def _seed_evaluation_run(store: TrialStore, files: Path) -> int:
         store.add_model_artifact(run, f"evaluation/{name[:4]}", files / name, {"cells": 6})
     (files / "curve.csv").write_text("method,budget,attempt,score\nhma,10,0,2.0\n")
     store.add_model_artifact(run, "evaluation/csv", files / "curve.csv", {"cells": 6})
+    store.record_result(run, {"cells": 6, "samples_to_90": {"hma": 100, "mixture": None}})
     store.close_run(run, db.RunStatus.FINISHED)
     return run
 
@@ -546,6 +556,9 @@ def test_runs_page_through_many_runs_and_compare_two(lab: Lab, page: Page, tmp_p
     page.goto(f"{lab.url}/#/runs/{_seed_evaluation_run(lab.store, tmp_path)}")
     expect(page.locator(_testid("learning-curve"))).to_have_attribute("data-series", "3")
     expect(page.locator(_testid("learning-curve"))).to_have_attribute("data-points", "8")
+    # what it found is the run's own, from the database: no job of this lab ran it
+    expect(page.locator(_testid("run-result"))).to_contain_text("samples_to_90")
+    expect(page.locator(_testid("run-job"))).to_contain_text("recorded with run")
     # its figures are shown (the PNGs, fetched and decoded), its CSV only listed
     images = page.locator(f"{_testid('run-plots')} img")
     expect(images).to_have_count(2)

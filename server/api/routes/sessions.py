@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
 
 from server.deps import JobsDep, SessionsDep
 from server.schemas import ErrorOut, IdPath, LiveState, SessionCreate, SessionOut, TowerOut
@@ -20,7 +20,14 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-def session_out(session: Session) -> SessionOut:
+def session_out(session: Session, request: Request | None = None) -> SessionOut:
+    """The session as the API shows it; with the ``request``, viser's address framing its tower."""
+    viser_url = None
+    view = None if request is None else getattr(request.app.state, "viser_view", None)
+    camera = None if view is None else view.camera_for(str(session.id))
+    if camera is not None:
+        position, look_at = (",".join(f"{v:.3f}" for v in vec) for vec in camera)
+        viser_url = f"/viewers/viser/?initialCameraPosition={position}&initialCameraLookAt={look_at}"
     sim = session.sim
     tower = None
     if sim is not None:
@@ -34,6 +41,7 @@ def session_out(session: Session) -> SessionOut:
         job_id=session.live.job_id,
         tower=tower,
         error=session.error,
+        viser_url=viser_url,
     )
 
 
@@ -44,13 +52,13 @@ def create_session(body: SessionCreate, sessions: SessionsDep) -> SessionOut:
 
 
 @router.get("", response_model=list[SessionOut])
-def list_sessions(sessions: SessionsDep) -> list[SessionOut]:
-    return [session_out(s) for s in sessions.list()]
+def list_sessions(sessions: SessionsDep, request: Request) -> list[SessionOut]:
+    return [session_out(s, request) for s in sessions.list()]
 
 
 @router.get("/{session_id}", response_model=SessionOut, responses={404: _ERRORS[404]})
-def get_session(session_id: IdPath, sessions: SessionsDep) -> SessionOut:
-    return session_out(sessions.get(session_id))
+def get_session(session_id: IdPath, sessions: SessionsDep, request: Request) -> SessionOut:
+    return session_out(sessions.get(session_id), request)
 
 
 @router.get("/{session_id}/live", response_model=LiveState, responses={404: _ERRORS[404]})
