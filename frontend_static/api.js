@@ -10,18 +10,9 @@ export class ApiError extends Error {
   }
 }
 
-/** The API's `detail`: a string, or FastAPI's list of validation errors ({loc, msg}). */
+/** The API's `detail`: what was wrong, in words (every error answer has one, server/api/errors.py). */
 export function detailMessage(detail) {
-  if (typeof detail === "string") return detail;
-  if (Array.isArray(detail)) {
-    return detail
-      .map((d) => {
-        const where = (d.loc || []).filter((p) => p !== "body" && p !== "query").join(".");
-        return where ? `${where}: ${d.msg}` : d.msg;
-      })
-      .join("; ");
-  }
-  return JSON.stringify(detail);
+  return typeof detail === "string" ? detail : JSON.stringify(detail);
 }
 
 /** `method` `path` (under /api/v1) with a JSON body; resolves to the parsed answer (null for 204). */

@@ -83,7 +83,8 @@ async def _refuse(scope: Scope, receive: Receive, send: Send) -> None:
     if scope["type"] == "websocket":
         await send({"type": "websocket.close", "code": 1008})
         return
-    body = json.dumps({"detail": "this lab needs its access token (Authorization: Bearer <token>)"}).encode()
+    needs = "this lab needs its access token (Authorization: Bearer <token>)"
+    body = json.dumps({"detail": needs, "errors": []}).encode()
     headers: list[Any] = [
         (b"content-type", b"application/json"),
         (b"content-length", str(len(body)).encode()),

@@ -27,6 +27,7 @@ from jenga_core.inference.exact import ExactInference
 from jenga_core.models.hma import HMAModel
 from jenga_core.store.store import StoreError, StoreUnavailable, TrialStore, UnknownRunError
 from server.access import TokenGate
+from server.api.errors import VALIDATION_RESPONSE, error_body, install_error_handlers
 from server.api.routes import jobs as jobs_routes
 from server.api.routes import lab, models, runs, viewers
 from server.api.routes import sessions as sessions_routes
@@ -108,35 +109,36 @@ def create_app(settings: Settings) -> FastAPI:
 
     app = FastAPI(title="Jenga Lab", version=VERSION, lifespan=lifespan)
     for router in (runs.router, sessions_routes.router, jobs_routes.router, models.router, lab.router):
-        app.include_router(router, prefix=API_PREFIX)
+        app.include_router(router, prefix=API_PREFIX, responses=VALIDATION_RESPONSE)
+    install_error_handlers(app)
     app.include_router(viewers.router)  # /viewers/...: the viewers through the lab's address
 
     @app.exception_handler(StoreUnavailable)
     async def store_unavailable(_: Request, exc: StoreUnavailable) -> JSONResponse:
-        return JSONResponse(status_code=503, content={"detail": str(exc)})
+        return JSONResponse(status_code=503, content=error_body(str(exc)))
 
     @app.exception_handler(StoreError)
     async def store_error(_: Request, exc: StoreError) -> JSONResponse:
-        return JSONResponse(status_code=400, content={"detail": str(exc)})
+        return JSONResponse(status_code=400, content=error_body(str(exc)))
 
     @app.exception_handler(UnknownRunError)
     async def unknown_run(request: Request, exc: UnknownRunError) -> JSONResponse:
         # the run named in the path is missing: 404; one named in a body (a job's data) is a bad request
         status = 404 if request.url.path.startswith(f"{API_PREFIX}/runs/") else 400
-        return JSONResponse(status_code=status, content={"detail": str(exc)})
+        return JSONResponse(status_code=status, content=error_body(str(exc)))
 
     @app.exception_handler(SessionError)
     async def session_error(_: Request, exc: SessionError) -> JSONResponse:
-        return JSONResponse(status_code=exc.status, content={"detail": str(exc)})
+        return JSONResponse(status_code=exc.status, content=error_body(str(exc)))
 
     @app.exception_handler(JobError)
     async def job_error(_: Request, exc: JobError) -> JSONResponse:
-        return JSONResponse(status_code=exc.status, content={"detail": str(exc)})
+        return JSONResponse(status_code=exc.status, content=error_body(str(exc)))
 
     @app.exception_handler(ValueError)
     async def value_error(_: Request, exc: ValueError) -> JSONResponse:
         # the library's configs check their own ranges: a request outside them is the client's
-        return JSONResponse(status_code=400, content={"detail": str(exc)})
+        return JSONResponse(status_code=400, content=error_body(str(exc)))
 
     if settings.frontend_dir.is_dir():
         app.mount("/", StaticFiles(directory=Path(settings.frontend_dir), html=True), name="dashboard")

@@ -28,10 +28,22 @@ Timestamp = Annotated[dt.datetime, AfterValidator(_utc)]
 """A moment, UTC, with its zone on the wire (``2026-12-13T19:45:53.809457Z``)."""
 
 
+class FieldErrorOut(BaseModel):
+    """One field a request failed validation on."""
+
+    loc: list[int | str]
+    """Where: ``["body", "towers"]``, ``["query", "limit"]``."""
+    msg: str
+    type: str
+    """The rule it broke (pydantic's error type: ``less_than_equal``, ``json_invalid``, ...)."""
+
+
 class ErrorOut(BaseModel):
-    """Every 4xx answer: what was wrong."""
+    """Every error answer (each 4xx, 422 included): what was wrong, in words, and for a failed
+    validation the fields it failed on."""
 
     detail: str
+    errors: list[FieldErrorOut] = []
 
 
 class RunOut(BaseModel):
@@ -211,7 +223,8 @@ class LiveState(BaseModel):
 
 
 # -- jobs ----------------------------------------------------------------------------------
-JobKind = Literal["exploration", "training", "games", "evaluation"]
+JobKind = Literal["exploration", "training", "game", "evaluation"]
+"""The kind of run a job records (its run's ``kind``, the same word)."""
 JobStatus = Literal["queued", "running", "finished", "failed", "cancelled", "interrupted"]
 
 
@@ -277,9 +290,16 @@ class EvaluationCreate(BaseModel):
 
 
 class Progress(BaseModel):
+    """How far a job is: ``done`` of ``total`` ``unit``, what it does now, the time left."""
+
     done: int
     total: int
     unit: str
+    phase: str | None = None
+    """What the job does now, in words: "tower 2 of 5, push 14", "probing block 12 of 45",
+    "BNN: ADVI iteration 3,400 of 10,000"."""
+    eta_s: float | None = None
+    """Seconds left at the pace so far (None before any unit moved, and once it has ended)."""
 
 
 class JobOut(BaseModel):

@@ -4,18 +4,19 @@
 import { api } from "../api.js";
 import { h, fill, pill, duration, when, table, card, errorBox } from "../dom.js";
 import { schemaForm } from "../forms.js";
+import { progressFraction, progressWords } from "../progress.js";
 
 const POLL_MS = 1500;
 const TERMINAL = new Set(["finished", "failed", "cancelled", "interrupted"]);
 
 function progressCell(j) {
   const p = j.progress;
-  const frac = p.total > 0 ? Math.min(1, p.done / p.total) : 0;
+  const words = TERMINAL.has(j.status) ? `${p.done} / ${p.total} ${p.unit}` : progressWords(p);
   return h(
     "div",
     { class: "progress small", dataset: { done: String(p.done), total: String(p.total) } },
-    h("div", { class: "progress-bar", style: { width: `${(100 * frac).toFixed(1)}%` } }),
-    h("span", { class: "progress-text" }, p.total ? `${p.done} / ${p.total} ${p.unit}` : "—"),
+    h("div", { class: "progress-bar", style: { width: `${(100 * progressFraction(p)).toFixed(1)}%` } }),
+    h("span", { class: "progress-text" }, p.total ? words : "—"),
   );
 }
 
@@ -177,7 +178,8 @@ export function render(root, route, lab) {
                           try {
                             await api(`/jobs/${j.id}/cancel`, { method: "POST" });
                           } catch (err) {
-                            fill(started, errorBox(err.message));
+                            // 409: it ended before the cancel reached it; the refresh shows how
+                            if (err.status !== 409) fill(started, errorBox(err.message));
                           }
                           refresh();
                         },

@@ -7,6 +7,7 @@ import { h, fill, pill, facts, num, when, duration, table, card, errorBox } from
 import { schemaForm } from "../forms.js";
 import { BeliefBars, PushTrace } from "../charts.js";
 import { JobStream } from "../live.js";
+import { progressFraction, progressWords } from "../progress.js";
 
 const POLL_MS = 1000;
 const TERMINAL = new Set(["finished", "failed", "cancelled", "interrupted"]);
@@ -196,11 +197,11 @@ export function render(root, route, lab) {
   }
 
   function showProgress(p) {
-    const frac = p.total > 0 ? Math.min(1, p.done / p.total) : 0;
-    progressBar.style.width = `${(100 * frac).toFixed(1)}%`;
+    progressBar.style.width = `${(100 * progressFraction(p)).toFixed(1)}%`;
     progress.dataset.done = String(p.done);
     progress.dataset.total = String(p.total);
-    progressText.textContent = p.total > 0 ? `${p.done} / ${p.total} ${p.unit}` : "waiting…";
+    progress.dataset.phase = p.phase || "";
+    progressText.textContent = progressWords(p);
   }
 
   function scheduleDraw() {
@@ -338,7 +339,8 @@ export function render(root, route, lab) {
       // the stream may already have ended the job: its answer is older than that, keep the stream's
       if (job === asked && !TERMINAL.has(job.status)) fill(jobStatus, pill("cancelling", "job-status"));
     } catch (err) {
-      fill(jobError, errorBox(err.message));
+      // 409: the job ended before the cancel reached it; its stream says how
+      if (err.status !== 409) fill(jobError, errorBox(err.message));
     }
   });
   resetBtn.addEventListener("click", async () => {

@@ -9,6 +9,7 @@ SSE stream (a long-lived response) is fuzzed for its errors only, in the jobs AP
 from __future__ import annotations
 
 import collections
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -58,16 +59,22 @@ class Fuzzed:
     """Operations with no invalid request to make: no parameters, or a body of any bytes."""
 
 
+def _an_exploration(store: Any) -> int:
+    """A finished exploration run of one push of six samples."""
+    run: int = store.open_run(db.RunKind.EXPLORATION, {"towers": 1}, seed=0)
+    tower = store.add_tower(run, TowerSpec.sample(0))
+    store.append_push(run, tower, 0, synthetic_push(np.random.default_rng(0), 6))
+    store.close_run(run, db.RunStatus.FINISHED)
+    return run
+
+
 @pytest.fixture(scope="module")
 def app(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FastAPI]:
     data = tmp_path_factory.mktemp("fuzz-lab")
     lab = create_app(Settings(data_dir=data, viewers=False, max_sessions=3, job_workers=1, max_job_workers=1))
     with TestClient(lab):
         store = lab.state.store
-        run = store.open_run(db.RunKind.EXPLORATION, {"towers": 1}, seed=0)
-        tower = store.add_tower(run, TowerSpec.sample(0))
-        store.append_push(run, tower, 0, synthetic_push(np.random.default_rng(0), 6))
-        store.close_run(run, db.RunStatus.FINISHED)
+        run = _an_exploration(store)
         figure = data / "figure.png"
         figure.write_bytes(b"\x89PNG\r\n\x1a\n")
         store.add_model_artifact(run, "figure/test", figure, {})
@@ -208,3 +215,48 @@ def test_sequences_create_a_session_start_a_job_cancel_it_and_delete(app: FastAP
     assert not seen.failures, f"{len(seen.failures)} failed:\n{failed}"
     assert seen.requests["POST /api/v1/sessions"] == STATEFUL_EXAMPLES
     assert seen.requests["DELETE /api/v1/runs/{run_id}"] > 0 and seen.requests["POST /api/v1/jobs/{job_id}/cancel"] > 0
+
+
+DATA_REFUSALS = (r"^no run with id \d+$", r"^\d+ samples asked for, the runs .* have only \d+$", r"^run \d+ is an? ")
+"""Why a request its schema allows may still be refused: what it names is not in the database."""
+
+
+@pytest.mark.parametrize("label", ["POST /api/v1/jobs/games", "POST /api/v1/jobs/trainings"])
+def test_what_a_job_schema_allows_is_refused_only_for_the_data_it_names(app: FastAPI, label: str) -> None:
+    """Requests generated from the schema alone, on a session that exists: each is started, or
+    refused because a run it names is missing or too small; never for a rule the schema omits."""
+    _an_exploration(app.state.store)  # the fuzzing before may have deleted the fixture's
+    schema = schemathesis.openapi.from_asgi("/openapi.json", app, config=CONFIG)
+    (op,) = [r.ok() for r in schema.get_all_operations() if isinstance(r, Ok) and r.ok().label == label]
+    answers: collections.Counter[str] = collections.Counter()
+    refusals: list[str] = []
+
+    @given(case=op.as_strategy(GenerationMode.POSITIVE))
+    @settings(
+        max_examples=60,
+        deadline=None,
+        derandomize=True,
+        suppress_health_check=list(HealthCheck),
+        phases=[Phase.generate],
+        database=None,
+    )
+    def generated(case: Any) -> None:
+        if isinstance(case.body, dict) and "session_id" in case.body:
+            live = [s.id for s in app.state.sessions.list() if s.status in ("idle", "busy")]
+            sid = live[0] if live else app.state.sessions.create("sim", 0).id
+            app.state.sessions.get(sid).ready.result(timeout=60)
+            case.body["session_id"] = sid
+            case.body["expected_max"] = False  # no probing the tower first, to stay quick
+        r = case.call()
+        _settle(app)
+        for job in app.state.jobs.list():
+            job.ended.wait(60)
+        answers["started" if r.status_code == 202 else "refused"] += 1
+        if r.status_code != 202:
+            detail = r.json()["detail"]
+            if r.status_code != 400 or not any(re.match(p, detail) for p in DATA_REFUSALS):
+                refusals.append(f"{r.status_code} {detail} for {case.body}")
+
+    generated()
+    assert not refusals, "\n".join(refusals)
+    assert answers["started"] >= 20, answers  # the schema's rules leave most requests to run

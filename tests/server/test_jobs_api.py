@@ -89,7 +89,8 @@ def test_malformed_json_and_unknown_ids_are_4xx(lab: tuple[TestClient, FastAPI])
     client, _ = lab
     r = client.post("/api/v1/sessions", content=b"{not json", headers={"content-type": "application/json"})
     assert r.status_code == 422
-    assert "json" in json.dumps(r.json()["detail"]).lower()
+    assert r.json()["detail"].startswith("the request body is not JSON")
+    assert [e["type"] for e in r.json()["errors"]] == ["json_invalid"]
     assert client.get("/api/v1/sessions/999").json()["detail"] == "no session 999"
     assert client.get("/api/v1/sessions/999").status_code == 404
     assert client.get("/api/v1/jobs/999").status_code == 404
@@ -98,6 +99,55 @@ def test_malformed_json_and_unknown_ids_are_4xx(lab: tuple[TestClient, FastAPI])
     assert r.status_code == 404 and "no session 999" in r.text
     r = client.post("/api/v1/jobs/explorations", json={"session_id": 1, "towers": 0})
     assert r.status_code == 422 and "towers" in r.text
+
+
+def test_every_error_answer_has_the_one_documented_shape(lab: tuple[TestClient, FastAPI]) -> None:
+    client, _ = lab
+    answers = [
+        client.post("/api/v1/jobs/explorations", json={"session_id": 1, "towers": 0}),  # 422: a field
+        client.post("/api/v1/sessions", content=b"[1,", headers={"content-type": "application/json"}),  # 422
+        client.get("/api/v1/jobs/999"),  # 404 of the lab
+        client.get("/api/v1/no-such-thing"),  # 404 of the router
+        client.delete("/api/v1/jobs"),  # 405
+    ]
+    for r in answers:
+        assert 400 <= r.status_code < 500 and set(r.json()) == {"detail", "errors"}, r.text
+        assert isinstance(r.json()["detail"], str) and r.json()["detail"]
+    field = answers[0].json()
+    assert field["detail"] == "towers: Input should be greater than or equal to 1"
+    assert field["errors"] == [
+        {"loc": ["body", "towers"], "msg": "Input should be greater than or equal to 1", "type": "greater_than_equal"}
+    ]
+    spec = client.get("/openapi.json").json()
+    assert "HTTPValidationError" not in spec["components"]["schemas"]
+    for path, ops in spec["paths"].items():
+        for method, op in ops.items():
+            for status, answer in op["responses"].items():
+                if status.startswith("4"):
+                    ref = answer["content"]["application/json"]["schema"]["$ref"]
+                    assert ref.endswith("/ErrorOut"), (method, path, status)
+            if op.get("parameters") or op.get("requestBody"):
+                assert "422" in op["responses"], (method, path)
+
+
+def test_created_and_started_answers_say_where_and_a_finished_job_is_not_cancelled(
+    lab: tuple[TestClient, FastAPI],
+) -> None:
+    client, app = lab
+    created = client.post("/api/v1/sessions", json={"kind": "sim", "seed": 4})
+    assert created.status_code == 201 and created.headers["location"] == f"/api/v1/sessions/{created.json()['id']}"
+    sid = created.json()["id"]
+    app.state.sessions.get(sid).ready.result(timeout=WAIT_S)
+    r = client.post("/api/v1/jobs/games", json={"session_id": sid, "max_pushes": 1, "expected_max": False})
+    assert r.status_code == 202 and r.headers["location"] == f"/api/v1/jobs/{r.json()['id']}"
+    job = _wait(app, r.json()["id"])
+    followed = client.get(r.headers["location"]).json()
+    assert followed["kind"] == "game" == client.get(f"/api/v1/runs/{job['run_id']}").json()["kind"], "one word for both"
+    late = client.post(f"/api/v1/jobs/{job['id']}/cancel")
+    assert late.status_code == 409 and f"job {job['id']} has ended" in late.json()["detail"]
+    assert client.get(f"/api/v1/jobs/{job['id']}").json()["status"] == job["status"], "left as it was"
+    reset = client.post(f"/api/v1/sessions/{sid}/reset")
+    assert reset.status_code == 202 and reset.headers["location"] == f"/api/v1/sessions/{sid}"
 
 
 def test_an_exploration_job_records_a_run_and_streams_its_samples(lab: tuple[TestClient, FastAPI]) -> None:
@@ -115,7 +165,7 @@ def test_an_exploration_job_records_a_run_and_streams_its_samples(lab: tuple[Tes
     assert len(_store(app).list_runs(limit=1000)) == runs_before + 1
     done = _wait(app, job["id"])
     assert done["status"] == "finished", done["error"]
-    assert done["progress"] == {"done": 1, "total": 1, "unit": "tower"}
+    assert done["progress"] == {"done": 1, "total": 1, "unit": "tower", "phase": "tower 1 of 1, push 2", "eta_s": None}
     assert done["result"]["pushes"] == 2
     run = client.get(f"/api/v1/runs/{job['run_id']}").json()
     assert run["status"] == "finished" and run["kind"] == "exploration"
@@ -124,6 +174,10 @@ def test_an_exploration_job_records_a_run_and_streams_its_samples(lab: tuple[Tes
     events = _events(client, job["id"])
     kinds = [k for k, _ in events]
     assert kinds[0] == "status" and kinds[-1] == "end" and "tower" in kinds
+    phases = {d["phase"]: d for k, d in reversed(events) if k == "progress" and d["phase"]}  # each one's first
+    assert sorted(phases) == ["tower 1 of 1, push 1", "tower 1 of 1, push 2"]
+    assert phases["tower 1 of 1, push 1"]["eta_s"] is None, "nothing done yet: no estimate"
+    assert phases["tower 1 of 1, push 2"]["eta_s"] > 0, "half the pushes done: an estimate"
     sampled = [d for k, d in events if k == "sample"]
     # a step is streamed before it is taken: every recorded sample, plus at most one per push
     assert samples <= len(sampled) <= samples + 2
@@ -218,8 +272,11 @@ def test_training_runs_on_stored_explorations_and_lists_its_model(lab: tuple[Tes
     done = _wait(app, r.json()["id"])
     assert done["status"] == "finished", done["error"]
     assert done["progress"]["done"] == done["progress"]["total"] == 100
-    kinds = {a["kind"] for a in client.get(f"/api/v1/runs/{done['run_id']}/artifacts").json()}
-    assert {"hma/concepts", "hma/dynamics", "hma/manifest"} <= kinds
+    artifacts = {a["kind"]: a for a in client.get(f"/api/v1/runs/{done['run_id']}/artifacts").json()}
+    assert {"hma/concepts", "hma/dynamics", "hma/manifest", "figure/fig3"} <= set(artifacts)
+    clusters = client.get(f"/api/v1/runs/{done['run_id']}/artifacts/{artifacts['figure/fig3']['id']}")
+    assert clusters.headers["content-type"] == "image/png" and clusters.content.startswith(b"\x89PNG")
+    assert done["progress"]["phase"] == "drawing the concepts (Fig. 3)"
     assert done["result"]["samples"] == _store(app).count_samples(run_id)
 
 

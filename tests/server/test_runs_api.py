@@ -79,8 +79,9 @@ def test_bad_requests_get_a_4xx_that_says_what_was_wrong(client: tuple[TestClien
     assert c.get("/api/v1/runs", params={"kind": "party"}).status_code == 422
     assert c.get("/api/v1/runs", params={"limit": 0}).status_code == 422
     bad_param = c.get("/api/v1/runs", params={"param": "nokey"})
-    (why,) = bad_param.json()["detail"]  # FastAPI's own 422: where, and the pattern it must match
+    (why,) = bad_param.json()["errors"]  # the 422's field: where, and the pattern it must match
     assert bad_param.status_code == 422 and why["loc"] == ["query", "param", 0] and "^[^=]+=" in why["msg"]
+    assert bad_param.json()["detail"].startswith("param.0: ")
     assert c.get("/docs").status_code == 200
     assert c.get("/openapi.json").json()["info"]["title"] == "Jenga Lab"
 

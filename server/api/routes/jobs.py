@@ -8,7 +8,7 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass, replace
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from fastapi.sse import format_sse_event
 from pydantic_core import to_json
@@ -17,8 +17,9 @@ from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
 from jenga_core.experiments.explore import Exploration, ExploreRequest
 from jenga_core.experiments.play import Games, PlayRequest, games_summary, model_folder, player_for
 from jenga_core.experiments.train import Training, TrainRequest
+from server.api.location import located, set_location
 from server.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
-from server.jobs import Job, evaluation_summary, exploration_summary, training_summary
+from server.jobs import Job, JobError, evaluation_summary, exploration_summary, training_summary
 from server.robot_play import robot_play_fields
 from server.schemas import (
     MAX_ROW_ID,
@@ -42,33 +43,65 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 KEEPALIVE_S = 15.0
 
 
+_STARTED = {**_ERRORS, **located(202, "the job started (or queued): `Location` is where to follow it")}
+
+
 def job_out(job: Job) -> JobOut:
     return JobOut.model_validate(job.view())
 
 
-@router.post("/explorations", status_code=202, response_model=JobOut, responses=_ERRORS)
-def start_exploration(body: ExplorationCreate, sessions: SessionsDep, jobs: JobsDep, store: StoreDep) -> JobOut:
-    """Explore ``towers`` new towers on a session with the nominal execution loop."""
-    session = sessions.get(body.session_id)
-    request = ExploreRequest(towers=body.towers, seed=body.seed, max_pushes=body.max_pushes)
-    job = jobs.start(
-        "exploration", body.model_dump(), Exploration(store, request), exploration_summary, session=session
-    )
+def started(job: Job, request: Request, response: Response) -> JobOut:
+    """The 202 answer of a job just started: the job, ``Location`` its path."""
+    set_location(request, response, "get_job", job_id=job.id)
     return job_out(job)
 
 
-@router.post("/trainings", status_code=202, response_model=JobOut, responses=_ERRORS)
-def start_training(body: TrainingCreate, jobs: JobsDep, store: StoreDep, settings: SettingsDep) -> JobOut:
+@router.post("/explorations", status_code=202, response_model=JobOut, responses=_STARTED)
+def start_exploration(
+    body: ExplorationCreate,
+    *,
+    sessions: SessionsDep,
+    jobs: JobsDep,
+    store: StoreDep,
+    request: Request,
+    response: Response,
+) -> JobOut:
+    """Explore ``towers`` new towers on a session with the nominal execution loop."""
+    session = sessions.get(body.session_id)
+    explore = ExploreRequest(towers=body.towers, seed=body.seed, max_pushes=body.max_pushes)
+    job = jobs.start(
+        "exploration", body.model_dump(), Exploration(store, explore), exploration_summary, session=session
+    )
+    return started(job, request, response)
+
+
+@router.post("/trainings", status_code=202, response_model=JobOut, responses=_STARTED)
+def start_training(
+    body: TrainingCreate,
+    *,
+    jobs: JobsDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    request: Request,
+    response: Response,
+) -> JobOut:
     """Train HMA (concepts, then the BNN) on stored exploration runs; needs no session."""
     runs = tuple(body.exploration_runs) if body.exploration_runs else None
-    request = TrainRequest(runs=runs, samples=body.samples, seed=body.seed, iterations=body.iterations)
-    training = Training(store, request, settings.models_dir)
-    return job_out(jobs.start("training", body.model_dump(), training, training_summary))
+    train = TrainRequest(runs=runs, samples=body.samples, seed=body.seed, iterations=body.iterations)
+    training = Training(store, train, settings.models_dir)
+    return started(jobs.start("training", body.model_dump(), training, training_summary), request, response)
 
 
-@router.post("/games", status_code=202, response_model=JobOut, responses=_ERRORS)
+@router.post("/games", status_code=202, response_model=JobOut, responses=_STARTED)
 def start_games(
-    body: GamesCreate, sessions: SessionsDep, jobs: JobsDep, store: StoreDep, settings: SettingsDep
+    body: GamesCreate,
+    *,
+    sessions: SessionsDep,
+    jobs: JobsDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    request: Request,
+    response: Response,
 ) -> JobOut:
     """Play ``towers`` games with a trained model (``shipped`` or a training run's id) on a
     session; a robot session's controller sees and feels (the rig camera segmented and tracked,
@@ -79,7 +112,7 @@ def start_games(
     if player != "hma" and robot:
         raise HTTPException(400, f"the {player} player plays simulated towers on their true state: use a sim session")
     folder, model_run = model_folder(store, body.model, settings.shipped_model) if player == "hma" else (None, None)
-    request = PlayRequest(
+    play = PlayRequest(
         model_dir=folder,
         player=player,
         towers=body.towers,
@@ -90,12 +123,20 @@ def start_games(
         model_run=model_run,
         **(robot_play_fields(settings) if robot else {}),
     )
-    games = Games(store, request, camera=session.camera if robot else None, camera_every=settings.camera_every)
-    return job_out(jobs.start("games", body.model_dump(), games, games_summary, session=session))
+    games = Games(store, play, camera=session.camera if robot else None, camera_every=settings.camera_every)
+    return started(jobs.start("game", body.model_dump(), games, games_summary, session=session), request, response)
 
 
-@router.post("/evaluations", status_code=202, response_model=JobOut, responses=_ERRORS)
-def start_evaluation(body: EvaluationCreate, jobs: JobsDep, store: StoreDep, settings: SettingsDep) -> JobOut:
+@router.post("/evaluations", status_code=202, response_model=JobOut, responses=_STARTED)
+def start_evaluation(
+    body: EvaluationCreate,
+    *,
+    jobs: JobsDep,
+    store: StoreDep,
+    settings: SettingsDep,
+    request: Request,
+    response: Response,
+) -> JobOut:
     """The learning curve: every method against sample budgets, scored on the same unseen
     towers, cells on worker processes (or the configured Ray cluster); needs no session."""
     if body.workers > settings.max_job_workers:
@@ -109,9 +150,9 @@ def start_evaluation(body: EvaluationCreate, jobs: JobsDep, store: StoreDep, set
         changes["methods"] = tuple(body.methods)
     if body.attempts is not None:
         changes["attempts"] = body.attempts
-    request = EvaluateRequest(replace(config, **changes), body.preset, body.workers, settings.ray_address)
-    evaluation = Evaluation(store, settings.database, request, settings.data_dir / "evaluations")
-    return job_out(jobs.start("evaluation", body.model_dump(), evaluation, evaluation_summary))
+    evaluate = EvaluateRequest(replace(config, **changes), body.preset, body.workers, settings.ray_address)
+    evaluation = Evaluation(store, settings.database, evaluate, settings.data_dir / "evaluations")
+    return started(jobs.start("evaluation", body.model_dump(), evaluation, evaluation_summary), request, response)
 
 
 @router.get("", response_model=list[JobOut])
@@ -133,10 +174,22 @@ def get_job(job_id: IdPath, jobs: JobsDep) -> JobOut:
     return job_out(jobs.get(job_id))
 
 
-@router.post("/{job_id}/cancel", status_code=202, response_model=JobOut, responses={404: _ERRORS[404]})
-def cancel_job(job_id: IdPath, jobs: JobsDep) -> JobOut:
+_CANCEL = {
+    404: _ERRORS[404],
+    409: {"model": ErrorOut, "description": "the job has ended: there is nothing to cancel"},
+    **located(202, "the job is asked to stop: `Location` is where to follow it"),
+}
+
+
+@router.post("/{job_id}/cancel", status_code=202, response_model=JobOut, responses=_CANCEL)
+def cancel_job(job_id: IdPath, jobs: JobsDep, request: Request, response: Response) -> JobOut:
     """Ask the job to stop: it stops at its next push step (training: within 100 ADVI
-    iterations) and its run closes as ``cancelled`` with what it recorded."""
+    iterations) and its run closes as ``cancelled`` with what it recorded. A job that has
+    ended answers 409."""
+    job = jobs.get(job_id)
+    if job.terminal:
+        raise JobError(f"job {job_id} has ended ({job.status}): there is nothing to cancel")
+    set_location(request, response, "get_job", job_id=job_id)
     return job_out(jobs.cancel(job_id))
 
 

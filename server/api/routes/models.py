@@ -18,7 +18,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from jenga_core.experiments.train import MODEL_ARTIFACTS
@@ -26,6 +26,7 @@ from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
 from jenga_core.store.files import refused
 from jenga_core.store.store import StoreUnavailable, TrialStore
+from server.api.location import located, set_location
 from server.deps import SettingsDep, StoreDep
 from server.schemas import ErrorOut, ModelUploadOut
 
@@ -119,11 +120,19 @@ def _accept(data: bytes, store: TrialStore, models_dir: Path) -> ModelUploadOut:
     return ModelUploadOut(run_id=run_id, sha256=digest, concepts=sorted(c.label for c in model.concepts.concepts))
 
 
-@router.post("", status_code=201, response_model=ModelUploadOut, responses=_ERRORS, openapi_extra=_BODY)
-async def upload_model(request: Request, store: StoreDep, settings: SettingsDep) -> ModelUploadOut:
+@router.post(
+    "",
+    status_code=201,
+    response_model=ModelUploadOut,
+    responses={**_ERRORS, **located(201, "the model's training run: `Location` is its path")},
+    openapi_extra=_BODY,
+)
+async def upload_model(request: Request, response: Response, store: StoreDep, settings: SettingsDep) -> ModelUploadOut:
     """Take a trained HMA model (a zip of its three files); record it as a training run."""
     kind = request.headers.get("content-type", "").split(";")[0].strip()
     if kind != "application/zip":
         raise HTTPException(415, f"send the model as a zip (Content-Type: application/zip), not {kind!r}")
     data = await _body(request)
-    return await run_in_threadpool(_accept, data, store, settings.models_dir)
+    accepted = await run_in_threadpool(_accept, data, store, settings.models_dir)
+    set_location(request, response, "get_run", run_id=accepted.run_id)
+    return accepted

@@ -7,6 +7,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request, Response
 
+from server.api.location import located, set_location
 from server.deps import JobsDep, SessionsDep
 from server.schemas import ErrorOut, IdPath, LiveState, SessionCreate, SessionOut, TowerOut
 from server.sessions import Session
@@ -14,7 +15,7 @@ from server.sessions import Session
 router = APIRouter(prefix="/sessions", tags=["sessions"])
 
 _ERRORS: dict[int | str, dict[str, Any]] = {
-    400: {"model": ErrorOut, "description": "the request body is not JSON"},
+    400: {"model": ErrorOut, "description": "the lab cannot make that session"},
     404: {"model": ErrorOut, "description": "no such session"},
     409: {"model": ErrorOut, "description": "the session is busy or closed"},
 }
@@ -45,10 +46,15 @@ def session_out(session: Session, request: Request | None = None) -> SessionOut:
     )
 
 
-@router.post("", status_code=201, response_model=SessionOut, responses={400: _ERRORS[400], 409: _ERRORS[409]})
-def create_session(body: SessionCreate, sessions: SessionsDep) -> SessionOut:
+_CREATED = {400: _ERRORS[400], 409: _ERRORS[409], **located(201, "the session: `Location` is its path")}
+
+
+@router.post("", status_code=201, response_model=SessionOut, responses=_CREATED)
+def create_session(body: SessionCreate, sessions: SessionsDep, request: Request, response: Response) -> SessionOut:
     """A new session; its tower is built (and settled) on its worker: status ``starting``, then ``idle``."""
-    return session_out(sessions.create(body.kind, body.seed))
+    session = sessions.create(body.kind, body.seed)
+    set_location(request, response, "get_session", session_id=session.id)
+    return session_out(session, request)
 
 
 @router.get("", response_model=list[SessionOut])
@@ -79,12 +85,18 @@ def live_state(session_id: IdPath, sessions: SessionsDep) -> LiveState:
     )
 
 
-@router.post("/{session_id}/reset", status_code=202, response_model=SessionOut, responses=_ERRORS)
-def reset_session(session_id: IdPath, sessions: SessionsDep) -> SessionOut:
+@router.post(
+    "/{session_id}/reset",
+    status_code=202,
+    response_model=SessionOut,
+    responses={**_ERRORS, **located(202, "the tower is being rebuilt: `Location` is the session's path")},
+)
+def reset_session(session_id: IdPath, sessions: SessionsDep, request: Request, response: Response) -> SessionOut:
     """Rebuild the tower from the session's seed (409 while a job runs on it)."""
     session = sessions.get(session_id)
     session.reset()
-    return session_out(session)
+    set_location(request, response, "get_session", session_id=session.id)
+    return session_out(session, request)
 
 
 @router.delete("/{session_id}", status_code=204, responses={404: _ERRORS[404]})
