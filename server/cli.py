@@ -99,6 +99,10 @@ class BarMonitor:
         if self.bar is not None:
             self.bar.update(n)
 
+    def phase(self, text: str, fraction: float = 0.0) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(text, refresh=False)
+
     def watch(self, sim: Any) -> None:
         return None
 

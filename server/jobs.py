@@ -94,6 +94,10 @@ class Job:
         self.done = 0
         self.total = 0
         self.unit = ""
+        self.phase: str | None = None
+        """What the job does now, in words ("tower 2 of 5, push 14")."""
+        self.fraction = 0.0
+        """The fraction of the current unit done (refines the time-left estimate)."""
         self.created_at = dt.datetime.now(dt.UTC)
         self.started_at: dt.datetime | None = None
         self.ended_at: dt.datetime | None = None
@@ -130,7 +134,7 @@ class Job:
             "status": self.status,
             "session_id": self.session_id,
             "run_id": self.run_id,
-            "progress": {"done": self.done, "total": self.total, "unit": self.unit},
+            "progress": self.progress(),
             "params": self.params,
             "created_at": self.created_at,
             "started_at": self.started_at,
@@ -138,6 +142,20 @@ class Job:
             "error": self.error,
             "result": self.result,
         }
+
+    def progress(self) -> dict[str, Any]:
+        """Units done of the total, the phase in words and the seconds left (``schemas.Progress``)."""
+        return {"done": self.done, "total": self.total, "unit": self.unit, "phase": self.phase, "eta_s": self.eta_s()}
+
+    def eta_s(self) -> float | None:
+        """Seconds left at the pace so far (None before any work is done, or once it has ended)."""
+        if self.terminal or self.started_at is None or self.total <= 0:
+            return None
+        done = min(1.0, (self.done + min(max(self.fraction, 0.0), 1.0)) / self.total)
+        if done <= 0.0:
+            return None
+        elapsed = (dt.datetime.now(dt.UTC) - self.started_at).total_seconds()
+        return max(0.0, elapsed * (1.0 - done) / done)
 
     # -- the event stream -------------------------------------------------------------
     def emit(self, type_: str, data: dict[str, Any]) -> None:
@@ -277,19 +295,29 @@ class JobMonitor:
 
     def opened(self, run_id: int, total: int, unit: str) -> None:
         self.job.total, self.job.unit = total, unit
-        self.job.emit("progress", {"done": self.job.done, "total": total, "unit": unit})
+        self.job.emit("progress", self.job.progress())
 
     def advanced(self, n: int = 1) -> None:
         self.job.done += n
-        self.job.emit("progress", {"done": self.job.done, "total": self.job.total, "unit": self.job.unit})
+        self.job.fraction = 0.0
+        self.job.emit("progress", self.job.progress())
         now = time.monotonic()
         if self.store is not None and self.job.run_id is not None and now - self._kept >= PROGRESS_EVERY:
             self._kept = now
-            progress = {"done": self.job.done, "total": self.job.total, "unit": self.job.unit}
+            progress = self.job.progress()
             try:
                 self.store.record_result(self.job.run_id, {"progress": progress, "samples_streamed": self.samples})
             except StoreError:
                 log.exception("keeping the progress of run %s", self.job.run_id)
+
+    def phase(self, text: str, fraction: float = 0.0) -> None:
+        """A new phase: kept on the job and sent as a progress event (once per change, so a
+        phase told at every push step costs one event)."""
+        job = self.job
+        if text == job.phase and abs(fraction - job.fraction) < 1e-3:
+            return
+        job.phase, job.fraction = text, fraction
+        job.emit("progress", job.progress())
 
     def watch(self, sim: TowerSim) -> None:
         if self.session is not None:

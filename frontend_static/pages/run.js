@@ -11,6 +11,14 @@ const SAMPLE_PAGE = 2000;
 const RECORDING_PATH = "/api/v1/runs/{run_id}/recording.rrd";
 const REPLAY_PATH = "/api/v1/runs/{run_id}/replay";
 const ARTIFACT_FILE_PATH = "/api/v1/runs/{run_id}/artifacts/{artifact_id}";
+/** What each figure artifact shows, as its caption (a training's Fig. 3; an evaluation's figures). */
+const FIGURE_NAMES = {
+  "figure/fig3": "The concepts as clusters of the training samples (Fig. 3)",
+  "evaluation/fig3": "The concepts as clusters (Fig. 3)",
+  "evaluation/fig4a": "Friction cone (Fig. 4A)",
+  "evaluation/fig4b": "Resistance against height (Fig. 4B)",
+  "evaluation/fig5": "Belief along a stuck and an easy push (Fig. 5)",
+};
 
 /** Nested parameters as dotted keys: [["config.push.speed", 0.08], ...]; scalar arrays stay whole. */
 export function flatten(obj, prefix = "") {
@@ -595,7 +603,9 @@ export function render(root, route, lab) {
               { class: "plots", testid: "run-plots" },
               h("h3", {}, "Plots"),
               canFetch
-                ? plots.map((a) => h("figure", {}, h("img", { src: fileUrl(a), alt: a.kind }), h("figcaption", {}, a.kind)))
+                ? plots.map((a) =>
+                    h("figure", { testid: `plot-${a.kind}` }, h("img", { src: fileUrl(a), alt: a.kind }), h("figcaption", {}, FIGURE_NAMES[a.kind] ?? a.kind)),
+                  )
                 : h("p", { class: "muted" }, `${plots.length} plot(s) recorded; the API serves no artifact file yet`),
             )
           : null,

@@ -701,7 +701,9 @@ class Evaluation:
                 mon.advanced(1)
                 if task.key[0] == "pool":
                     pools[value[0]] = value[1]
+                    mon.phase(f"explored the pool of attempt {task.key[1]}")
                     continue
+                mon.phase("cell {}:{}:{} done".format(*task.key))
                 result: CellResult = value
                 results.append(result)
                 doc = self.document(result, ceiling)
@@ -788,6 +790,7 @@ class Evaluation:
         for seed, expected, oracle in pool.run(tower_ceiling, [(t, config) for t in tests], stop):
             found[seed] = (expected, oracle)
             mon.advanced(1)
+            mon.phase(f"ceiling of test tower {len(found)} of {len(tests)} measured")
         ceiling = Ceiling(
             tuple(tests), tuple(found[t][0] for t in tests), tuple(found[t][1] for t in tests), self.fingerprint
         )

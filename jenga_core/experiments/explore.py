@@ -7,7 +7,15 @@ from typing import Any
 
 import numpy as np
 
-from jenga_core.experiments.monitor import Monitor, PushCounter, QuietMonitor, StepInfo, check_stop, run_in_order
+from jenga_core.experiments.monitor import (
+    Monitor,
+    PushCounter,
+    PushPhases,
+    QuietMonitor,
+    StepInfo,
+    check_stop,
+    run_in_order,
+)
 from jenga_core.game.exploration import ExplorationConfig, explore_tower, tower_seeds
 from jenga_core.game.records import TowerRun
 from jenga_core.primitives.push import PushObservation
@@ -103,12 +111,14 @@ class Exploration:
         config = self.request.exploration
         mon.opened(run_id, self.request.towers, self.unit)
         counter = PushCounter()
+        phases = PushPhases(mon, self.request.tower_seeds, config.max_pushes)
 
         def one(tower_seed: int) -> TowerRun:
             recorder = _Recorder(self.store, run_id, mon, counter)
 
             def tap(obs: PushObservation, action: np.ndarray) -> None:
                 check_stop(mon)
+                phases.step(tower_seed, obs.step)
                 mon.stepped(StepInfo(counter.value, obs.step, obs.block.index, obs.state, action, None))
 
             return explore_tower(tower_seed, config, recorder, watch=mon.watch, tap=tap)

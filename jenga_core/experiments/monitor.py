@@ -45,6 +45,10 @@ class Monitor(Protocol):
     def advanced(self, n: int = 1) -> None:
         """``n`` more units are done."""
 
+    def phase(self, text: str, fraction: float = 0.0) -> None:
+        """What the experiment does now, in words ("tower 2 of 5, push 14"); ``fraction`` (0 to 1)
+        of the current unit done, which refines the estimate of the time left."""
+
     def watch(self, sim: TowerSim) -> None:
         """A new tower is being played on ``sim`` (called from the worker that steps it)."""
 
@@ -62,6 +66,9 @@ class QuietMonitor:
         return None
 
     def advanced(self, n: int = 1) -> None:
+        return None
+
+    def phase(self, text: str, fraction: float = 0.0) -> None:
         return None
 
     def watch(self, sim: TowerSim) -> None:
@@ -84,6 +91,37 @@ class PushCounter:
     def add(self) -> None:
         with self._lock:
             self.value += 1
+
+
+class PushPhases:
+    """Tells a monitor the phase of each tower's pushes: ``tower k of n, push p`` as each push
+    starts (one call a push, not a step), with the fraction of the tower's push budget done."""
+
+    def __init__(self, monitor: Monitor, towers: Sequence[int], max_pushes: int | None) -> None:
+        self.monitor = monitor
+        self._index = {seed: k for k, seed in enumerate(towers)}
+        self._n = len(towers)
+        self._limit = max_pushes
+        self._lock = threading.Lock()
+        self._pushes: dict[int, int] = {}
+
+    def probing(self, tower_seed: int, block: int, blocks: int) -> None:
+        """Block ``block`` (0-based) of ``blocks`` is probed for the tower's expected maximum."""
+        head = self._head(tower_seed)
+        self.monitor.phase(f"{head}probing block {block + 1} of {blocks}", 0.0)
+
+    def step(self, tower_seed: int, step: int) -> None:
+        """A push step on the tower of ``tower_seed``; step 0 starts a push."""
+        if step != 0:
+            return
+        with self._lock:
+            push = self._pushes[tower_seed] = self._pushes.get(tower_seed, 0) + 1
+        fraction = 0.0 if self._limit is None else min(1.0, (push - 1) / self._limit)
+        self.monitor.phase(f"{self._head(tower_seed)}push {push}", fraction)
+
+    def _head(self, tower_seed: int) -> str:
+        k = self._index.get(tower_seed)
+        return "" if k is None else f"tower {k + 1} of {self._n}, "
 
 
 def check_stop(monitor: Monitor) -> None:

@@ -13,6 +13,7 @@ way.
 
 from __future__ import annotations
 
+import functools
 import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -24,7 +25,15 @@ from scipy import stats
 
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig, HMAController, StateObserver
-from jenga_core.experiments.monitor import Monitor, PushCounter, QuietMonitor, StepInfo, check_stop, run_in_order
+from jenga_core.experiments.monitor import (
+    Monitor,
+    PushCounter,
+    PushPhases,
+    QuietMonitor,
+    StepInfo,
+    check_stop,
+    run_in_order,
+)
 from jenga_core.game.exploration import ExplorationConfig, RandomPushPolicy, tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import ORACLE, OracleController
@@ -434,10 +443,12 @@ class Games:
         counter = PushCounter()
         samples = _Count()
         inference = req.inference_config()
+        seeds = tower_seeds(req.seed, req.towers)
+        phases = PushPhases(mon, seeds, config.max_pushes)
 
         def one(tower_seed: int) -> tuple[GameRecord, int | None]:
             if req.driver is not None:
-                return self._driver_game(tower_seed, mon, counter, samples)
+                return self._driver_game(tower_seed, mon, counter, samples, phases)
             observer, keeping = self._observer(tower_seed)
             try:
                 hma: HMAController | None = None
@@ -452,7 +463,7 @@ class Games:
                         observer=observer,
                     )
                 controller: GameController = hma or self._player(tower_seed)
-                expected = self._expected_max(tower_seed)
+                expected = self._expected_max(tower_seed, phases)
                 recorder = _Recorder(self.store, run_id, names, mon, counter, observer=observer)
 
                 def watch(sim: TowerSim) -> None:
@@ -470,6 +481,7 @@ class Games:
                             state = seen.estimate  # what the robot saw
                     sample = samples.take()
                     push = counter.value
+                    phases.step(tower_seed, obs.step)
                     mon.stepped(StepInfo(push, obs.step, obs.block.index, state, action, belief))
                     if observer is not None and keeping is not None and obs.step % self.camera_every == 0:
                         self._show(obs, observer, keeping, run_id=run_id, push=push, sample=sample)
@@ -482,7 +494,7 @@ class Games:
 
         with self.store.closing(run_id):
             check_stop(mon)
-            return run_in_order(one, tower_seeds(req.seed, req.towers), req.workers, mon)
+            return run_in_order(one, seeds, req.workers, mon)
 
     def _player(self, tower_seed: int) -> GameController:
         """The model-free player of the request: the oracle, or the exploration policy (its random
@@ -500,15 +512,17 @@ class Games:
         ceiling = play_game(game.tower_seed, OracleController(), self.request.config)
         return replace(game, oracle_max=ceiling.score)
 
-    def _expected_max(self, tower_seed: int) -> int | None:
+    def _expected_max(self, tower_seed: int, phases: PushPhases | None = None) -> int | None:
         if not self.request.expected_max:
             return None
         config = self.request.config
-        stats = probe_tower(tower_seed, ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0))
+        probe = ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0)
+        on_block = None if phases is None else functools.partial(phases.probing, tower_seed)
+        stats = probe_tower(tower_seed, probe, on_block=on_block)
         return round(stats.movable_fraction * len(stats.blocks))
 
     def _driver_game(
-        self, tower_seed: int, mon: Monitor, counter: PushCounter, samples: _Count
+        self, tower_seed: int, mon: Monitor, counter: PushCounter, samples: _Count, phases: PushPhases
     ) -> tuple[GameRecord, int | None]:
         """One game through the request's robot driver, on this worker thread (which owns the
         robot while it plays): connect, reset to the tower, play, disconnect."""
@@ -529,7 +543,7 @@ class Games:
                 robot.reset(tower_seed)
                 # the tower is the emulator's, built from the seed: a simulated probe of the same
                 # seed knows its movable blocks; a real tower's ceiling is unknown (None)
-                expected = self._expected_max(tower_seed)
+                expected = self._expected_max(tower_seed, phases)
             sim = getattr(robot, "sim", None)  # an emulator's simulation, for the live 3D view
             if isinstance(sim, TowerSim):
                 mon.watch(sim)
@@ -542,6 +556,7 @@ class Games:
                 check_stop(mon)
                 belief = controller.beliefs[-1].probs if controller.beliefs else None
                 sample, push = samples.take(), counter.value
+                phases.step(tower_seed, obs.step)
                 mon.stepped(StepInfo(push, obs.step, obs.block.index, obs.state, action, belief))
                 if keeping is not None and looked and obs.step % self.camera_every == 0:
                     self._show_estimate(looked[0], keeping, run_id=run_id, push=push, step=obs.step, sample=sample)

@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from jenga_core.concepts.plot import plot_concepts
 from jenga_core.experiments.monitor import Monitor, QuietMonitor, check_stop
 from jenga_core.models.hma import CONCEPTS_FILE, DYNAMICS_FILE, MANIFEST_FILE, HMAModel, TrainConfig, train_hma
 from jenga_core.models.transitions import TransitionSet
@@ -41,6 +42,12 @@ class TrainRequest:
         if self.iterations is not None:
             dyn = replace(dyn, iterations=self.iterations)
         return replace(self.config, dynamics=dyn, seed=self.seed)
+
+
+CONCEPTS_FIGURE = "fig3_concepts.png"
+CONCEPTS_FIGURE_KIND = "figure/fig3"
+"""The training's drawing of its concepts as clusters of its samples (the paper's Fig. 3),
+kept beside the model and listed as this artifact kind."""
 
 
 def training_data(
@@ -108,6 +115,8 @@ class Training:
         run_id, data = self.run_id, self.data
         mon.opened(run_id, 100, self.unit)
         done = 0
+        config = self.request.train_config()
+        iterations = config.dynamics.iterations
 
         def progress(phase: str, fraction: float) -> None:
             nonlocal done
@@ -117,14 +126,21 @@ class Training:
             if now > done:
                 mon.advanced(now - done)
                 done = now
+                if phase == "concepts":
+                    mon.phase("finding the concepts (Gaussian mixture)")
+                else:
+                    mon.phase(f"BNN: ADVI iteration {round(fraction * iterations):,} of {iterations:,}")
 
         with self.store.closing(run_id):
-            model, report = train_hma(data, self.request.train_config(), progress)
+            model, report = train_hma(data, config, progress)
             check_stop(mon)
             folder = model.save((self.models_dir / f"run-{run_id}").resolve())
             trained_on = {"runs": self.runs, "samples": len(data)}
             for kind, name in MODEL_ARTIFACTS:
                 self.store.add_model_artifact(run_id, kind, folder / name, trained_on)
+            mon.phase("drawing the concepts (Fig. 3)")
+            clusters = plot_concepts(model.concepts, data.features(), folder / CONCEPTS_FIGURE)
+            self.store.add_model_artifact(run_id, CONCEPTS_FIGURE_KIND, clusters, trained_on)
             diag = model.dynamics.diagnostics
             if diag is not None:
                 for k in range(0, len(diag.elbo), max(1, len(diag.elbo) // 200)):

@@ -9,6 +9,7 @@ next. This is how ``jenga tower stats`` measures the movable fraction against th
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -74,8 +75,11 @@ def measure_drift(sim: TowerSim, duration: float) -> float:
     return float(np.linalg.norm(sim.block_positions() - start, axis=1).max())
 
 
-def probe_tower(seed: int, config: ProbeConfig | None = None) -> TowerStats:
-    """Build and settle the tower of ``seed``, measure its drift, and probe every playable block."""
+def probe_tower(
+    seed: int, config: ProbeConfig | None = None, *, on_block: Callable[[int, int], None] | None = None
+) -> TowerStats:
+    """Build and settle the tower of ``seed``, measure its drift, and probe every playable block;
+    ``on_block(k, n)`` hears each probe start (block ``k``, 0-based, of ``n``)."""
     config = config or ProbeConfig()
     wall0 = time.perf_counter()
     spec = TowerSpec.sample(seed, config.tower)
@@ -86,7 +90,10 @@ def probe_tower(seed: int, config: ProbeConfig | None = None) -> TowerStats:
     drift = measure_drift(sim, config.drift_time) if config.drift_time > 0 else float("nan")
     probes = []
     samples = 0
-    for block in spec.playable_blocks():
+    playing = spec.playable_blocks()
+    for k, block in enumerate(playing):
+        if on_block is not None:
+            on_block(k, len(playing))
         sim.restore(rest)
         record = push(sim, block, ConstantPush(), config.push, goal_displacement=config.movable_displacement)
         samples += len(record.samples)

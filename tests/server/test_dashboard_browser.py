@@ -73,6 +73,8 @@ class Lab:
     app: FastAPI
     viewers: bool
     shots: Path
+    store_dir: Path
+    """The lab's data folder (its trial database)."""
 
     @property
     def store(self) -> TrialStore:
@@ -130,7 +132,7 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Lab]:
         server, thread, app = _serve(first)
         assert server.started, "the server did not start, even without viewers"
     try:
-        yield Lab(url=f"http://127.0.0.1:{first.port}", app=app, viewers=viewers, shots=shots)
+        yield Lab(url=f"http://127.0.0.1:{first.port}", app=app, viewers=viewers, shots=shots, store_dir=data)
     finally:
         _stop(server, thread)
 
@@ -362,6 +364,24 @@ def _wait_run(lab: Lab, run_id: int) -> None:
     assert job.status == "finished", job.error
 
 
+def _after_a_restart(lab: Lab, page: Page, played: int) -> Path:
+    """A new lab over the same data, which never held the game's job, shows its result as the
+    first one did: read from the trial database."""
+    before = page.locator(_testid("run-result")).inner_text()
+    assert "score" in before
+    again = Settings(data_dir=lab.store_dir, port=_free_port(), viewers=False)
+    server, thread, _ = _serve(again)
+    try:
+        page.goto(f"http://127.0.0.1:{again.port}/#/runs/{played}")
+        expect(page.locator(_testid("run-job"))).to_contain_text(f"recorded with run {played}, finished")
+        assert page.locator(_testid("run-result")).inner_text() == before, "the same result, from the database"
+        expect(page.locator(_testid("beliefs-chart"))).to_have_attribute("data-series", "4")
+        return lab.shot(page, "run-game-after-restart")
+    finally:
+        _stop(server, thread)
+        page.goto(f"{lab.url}/#/runs/{played}")
+
+
 def _explore_train_play(lab: Lab, page: Page, explored: int) -> list[Path]:
     """From the exploration's run page, its next-step buttons lead on: train on it, then play
     with the model; each run links to the one it came from and back."""
@@ -376,6 +396,9 @@ def _explore_train_play(lab: Lab, page: Page, explored: int) -> list[Path]:
     page.reload()
     expect(page.locator(_testid("run-status"))).to_have_attribute("data-status", "finished")
     expect(page.locator(_testid(f"next-from-{explored}"))).to_be_visible()
+    clusters = page.locator(f"{_testid('plot-figure/fig3')} img")  # the training's concepts (Fig. 3)
+    expect(clusters).to_be_visible()
+    assert page.evaluate("(img) => img.complete && img.naturalWidth > 0", clusters.element_handle())
     shots = [lab.shot(page, "run-training-next")]
     page.locator(_testid("next-play")).click()
     expect(page).to_have_url(re.compile(rf"#/sessions/\d+\?model={trained}$"))
@@ -389,6 +412,7 @@ def _explore_train_play(lab: Lab, page: Page, explored: int) -> list[Path]:
     expect(page.locator(_testid("beliefs-chart"))).to_have_attribute("data-series", "4")
     played = int(page.url.rsplit("/", 1)[-1])
     shots.append(lab.shot(page, "run-game"))
+    shots.append(_after_a_restart(lab, page, played))
     page.locator(_testid(f"next-from-{trained}")).click()
     expect(page.locator(_testid(f"next-user-{played}"))).to_be_visible()  # and the model to its games
     page.goto(f"{lab.url}/#/runs/{explored}")

@@ -10,6 +10,7 @@ import pytest
 
 from jenga_core.experiments.explore import Exploration, ExploreRequest
 from jenga_core.experiments.monitor import QuietMonitor, StepInfo
+from jenga_core.experiments.play import Games, PlayRequest
 from jenga_core.primitives.records import ACTION_DIM, STATE_DIM
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store import schema as db
@@ -25,12 +26,16 @@ class Recording(QuietMonitor):
         self.advances: list[int] = []
         self.sims: list[TowerSim] = []
         self.steps: list[StepInfo] = []
+        self.phases: list[tuple[str, float]] = []
 
     def opened(self, run_id: int, total: int, unit: str) -> None:
         self.opened_with = (run_id, total, unit)
 
     def advanced(self, n: int = 1) -> None:
         self.advances.append(n)
+
+    def phase(self, text: str, fraction: float = 0.0) -> None:
+        self.phases.append((text, fraction))
 
     def watch(self, sim: TowerSim) -> None:
         self.sims.append(sim)
@@ -58,10 +63,23 @@ def test_an_exploration_reports_progress_towers_and_steps(store: TrialStore) -> 
     samples = sum(len(p.samples) for p in runs[0].pushes)
     assert samples <= len(monitor.steps) <= samples + len(runs[0].pushes)
     assert {s.push for s in monitor.steps} == {0, 1}
+    assert monitor.phases == [("tower 1 of 1, push 1", 0.0), ("tower 1 of 1, push 2", 0.5)], "one phase a push"
     first = monitor.steps[0]
     assert first.state.shape == (STATE_DIM,) and first.action.shape == (ACTION_DIM,) and first.belief is None
     assert store.get_run(run_id).status == db.RunStatus.FINISHED
     assert store.count_samples(run_id) == samples
+
+
+def test_games_say_each_probe_and_push_as_a_phase(store: TrialStore) -> None:
+    games = Games(store, PlayRequest(model_dir=None, player="exploration", towers=2, max_pushes=2))
+    games.open()
+    monitor = Recording()
+    games.run(monitor)
+    words = [text for text, _ in monitor.phases]
+    probes = [w for w in words if "probing" in w]
+    assert probes[0] == "tower 1 of 2, probing block 1 of 45" and probes[-1] == "tower 2 of 2, probing block 45 of 45"
+    assert [w for w in words if "push" in w] == [f"tower {t} of 2, push {p}" for t in (1, 2) for p in (1, 2)]
+    assert [f for text, f in monitor.phases if "push 2" in text] == [0.5, 0.5], "half the push budget done"
 
 
 def test_a_stop_request_cancels_the_run_and_keeps_whole_pushes(store: TrialStore) -> None:
