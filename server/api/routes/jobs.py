@@ -11,6 +11,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Header, HTTPException, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from fastapi.sse import format_sse_event
+from pydantic import BaseModel
 from pydantic_core import to_json
 
 from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
@@ -19,7 +20,7 @@ from jenga_core.experiments.play import Games, PlayRequest, games_summary, model
 from jenga_core.experiments.train import Training, TrainRequest
 from server.api.location import located, set_location
 from server.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
-from server.jobs import Job, JobError, evaluation_summary, exploration_summary, training_summary
+from server.jobs import Job, JobError, JobManager, evaluation_summary, exploration_summary, training_summary
 from server.robot_play import robot_play_fields
 from server.schemas import (
     MAX_ROW_ID,
@@ -32,6 +33,7 @@ from server.schemas import (
     JobStatus,
     TrainingCreate,
 )
+from server.sessions import Session
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
 
@@ -50,58 +52,49 @@ def job_out(job: Job) -> JobOut:
     return JobOut.model_validate(job.view())
 
 
-def started(job: Job, request: Request, response: Response) -> JobOut:
-    """The 202 answer of a job just started: the job, ``Location`` its path."""
-    set_location(request, response, "get_job", job_id=job.id)
-    return job_out(job)
+@dataclass(frozen=True)
+class _Starter:
+    """Starts a job for a request and answers it: 202 with the job, ``Location`` its path."""
+
+    jobs: JobManager
+    request: Request
+    response: Response
+
+    def __call__(
+        self, kind: str, body: BaseModel, experiment: Any, summary: Any, session: Session | None = None
+    ) -> JobOut:
+        job = self.jobs.start(kind, body.model_dump(), experiment, summary, session=session)
+        set_location(self.request, self.response, "get_job", job_id=job.id)
+        return job_out(job)
+
+
+def _starter(jobs: JobsDep, request: Request, response: Response) -> _Starter:
+    return _Starter(jobs, request, response)
+
+
+StartDep = Annotated[_Starter, Depends(_starter)]
 
 
 @router.post("/explorations", status_code=202, response_model=JobOut, responses=_STARTED)
-def start_exploration(
-    body: ExplorationCreate,
-    *,
-    sessions: SessionsDep,
-    jobs: JobsDep,
-    store: StoreDep,
-    request: Request,
-    response: Response,
-) -> JobOut:
+def start_exploration(body: ExplorationCreate, sessions: SessionsDep, store: StoreDep, start: StartDep) -> JobOut:
     """Explore ``towers`` new towers on a session with the nominal execution loop."""
     session = sessions.get(body.session_id)
     explore = ExploreRequest(towers=body.towers, seed=body.seed, max_pushes=body.max_pushes)
-    job = jobs.start(
-        "exploration", body.model_dump(), Exploration(store, explore), exploration_summary, session=session
-    )
-    return started(job, request, response)
+    return start("exploration", body, Exploration(store, explore), exploration_summary, session)
 
 
 @router.post("/trainings", status_code=202, response_model=JobOut, responses=_STARTED)
-def start_training(
-    body: TrainingCreate,
-    *,
-    jobs: JobsDep,
-    store: StoreDep,
-    settings: SettingsDep,
-    request: Request,
-    response: Response,
-) -> JobOut:
+def start_training(body: TrainingCreate, store: StoreDep, settings: SettingsDep, start: StartDep) -> JobOut:
     """Train HMA (concepts, then the BNN) on stored exploration runs; needs no session."""
     runs = tuple(body.exploration_runs) if body.exploration_runs else None
     train = TrainRequest(runs=runs, samples=body.samples, seed=body.seed, iterations=body.iterations)
     training = Training(store, train, settings.models_dir)
-    return started(jobs.start("training", body.model_dump(), training, training_summary), request, response)
+    return start("training", body, training, training_summary)
 
 
 @router.post("/games", status_code=202, response_model=JobOut, responses=_STARTED)
 def start_games(
-    body: GamesCreate,
-    *,
-    sessions: SessionsDep,
-    jobs: JobsDep,
-    store: StoreDep,
-    settings: SettingsDep,
-    request: Request,
-    response: Response,
+    body: GamesCreate, sessions: SessionsDep, store: StoreDep, settings: SettingsDep, start: StartDep
 ) -> JobOut:
     """Play ``towers`` games with a trained model (``shipped`` or a training run's id) on a
     session; a robot session's controller sees and feels (the rig camera segmented and tracked,
@@ -124,19 +117,11 @@ def start_games(
         **(robot_play_fields(settings) if robot else {}),
     )
     games = Games(store, play, camera=session.camera if robot else None, camera_every=settings.camera_every)
-    return started(jobs.start("game", body.model_dump(), games, games_summary, session=session), request, response)
+    return start("game", body, games, games_summary, session)
 
 
 @router.post("/evaluations", status_code=202, response_model=JobOut, responses=_STARTED)
-def start_evaluation(
-    body: EvaluationCreate,
-    *,
-    jobs: JobsDep,
-    store: StoreDep,
-    settings: SettingsDep,
-    request: Request,
-    response: Response,
-) -> JobOut:
+def start_evaluation(body: EvaluationCreate, store: StoreDep, settings: SettingsDep, start: StartDep) -> JobOut:
     """The learning curve: every method against sample budgets, scored on the same unseen
     towers, cells on worker processes (or the configured Ray cluster); needs no session."""
     if body.workers > settings.max_job_workers:
@@ -152,7 +137,7 @@ def start_evaluation(
         changes["attempts"] = body.attempts
     evaluate = EvaluateRequest(replace(config, **changes), body.preset, body.workers, settings.ray_address)
     evaluation = Evaluation(store, settings.database, evaluate, settings.data_dir / "evaluations")
-    return started(jobs.start("evaluation", body.model_dump(), evaluation, evaluation_summary), request, response)
+    return start("evaluation", body, evaluation, evaluation_summary)
 
 
 @router.get("", response_model=list[JobOut])
