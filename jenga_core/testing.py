@@ -19,17 +19,7 @@ import numpy as np
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.models.protocol import DynamicsModel, MeanPredictor, StatePrediction
 from jenga_core.models.transitions import TransitionSet
-from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
-
-_QX = STATE_FIELDS.index("q_x")
-_QY = STATE_FIELDS.index("q_y")
-_QZ = STATE_FIELDS.index("q_z")
-_QT = STATE_FIELDS.index("q_theta")
-_FX = STATE_FIELDS.index("f_x")
-_FY = STATE_FIELDS.index("f_y")
-_P = STATE_FIELDS.index("p")
-_JX = STATE_FIELDS.index("J_x")
-_JY = STATE_FIELDS.index("J_y")
+from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS, StateIndex
 
 
 class ModelCheckError(AssertionError):
@@ -79,35 +69,37 @@ def synthetic_transitions(
         layer = int(rng.integers(ph.layers))
         position = int(rng.integers(3))
         s = np.zeros(STATE_DIM)
-        s[_QZ] = ph.layer_height * (layer + 0.5)
+        s[StateIndex.Q_Z] = ph.layer_height * (layer + 0.5)
         w = float(rng.uniform(-0.006, 0.006))
-        s[_JX] = -0.001 * (ph.approach_steps + 0.5)
-        s[_JY] = w
+        s[StateIndex.J_X] = -0.001 * (ph.approach_steps + 0.5)
+        s[StateIndex.J_Y] = w
         stuck = bool(rng.random() < ph.stuck_fraction)
-        resistance = ph.resistance_base - ph.resistance_slope * s[_QZ]
+        resistance = ph.resistance_base - ph.resistance_slope * s[StateIndex.Q_Z]
         n_steps = ph.approach_steps + (3 if stuck else ph.move_steps)
         for step in range(n_steps):
             phi = float(rng.normal(0.0, 0.08))
             a = np.array([phi, w, 0.0])
             nxt = s.copy()
-            nxt[_JX] += 0.001
-            nxt[_JY] += 0.001 * np.sin(phi)
+            nxt[StateIndex.J_X] += 0.001
+            nxt[StateIndex.J_Y] += 0.001 * np.sin(phi)
             if step < ph.approach_steps:
                 concept = Concept.NO_BLOCK
-                nxt[_FX] = rng.normal(0.0, ph.force_sd)
-                nxt[_FY] = rng.normal(0.0, ph.force_sd)
+                nxt[StateIndex.F_X] = rng.normal(0.0, ph.force_sd)
+                nxt[StateIndex.F_Y] = rng.normal(0.0, ph.force_sd)
             elif stuck:
                 concept = Concept.NO_MOVE
-                nxt[_FX] = min(max(s[_FX], 0.0) + ph.stuck_rate, ph.force_limit) + rng.normal(0.0, ph.force_sd)
-                nxt[_FY] = nxt[_FX] * ph.mu * np.clip(rng.normal(0.0, 0.3), -0.8, 0.8)
-                nxt[_P] = s[_P] + 0.0002
+                nxt[StateIndex.F_X] = min(max(s[StateIndex.F_X], 0.0) + ph.stuck_rate, ph.force_limit) + rng.normal(
+                    0.0, ph.force_sd
+                )
+                nxt[StateIndex.F_Y] = nxt[StateIndex.F_X] * ph.mu * np.clip(rng.normal(0.0, 0.3), -0.8, 0.8)
+                nxt[StateIndex.P] = s[StateIndex.P] + 0.0002
             else:
                 concept = Concept.EASY_MOVE if resistance < ph.easy_force else Concept.HARD_MOVE
-                nxt[_QX] = s[_QX] + 0.001 + rng.normal(0.0, ph.position_sd)
-                nxt[_QY] = s[_QY] + 0.0005 * np.sin(phi)
-                nxt[_QT] = s[_QT] + 0.2 * phi * 0.001 / 0.0375
-                nxt[_FX] = resistance + rng.normal(0.0, ph.force_sd)
-                nxt[_FY] = nxt[_FX] * ph.mu * np.clip(rng.normal(0.0, 0.3) + phi, -0.8, 0.8)
+                nxt[StateIndex.Q_X] = s[StateIndex.Q_X] + 0.001 + rng.normal(0.0, ph.position_sd)
+                nxt[StateIndex.Q_Y] = s[StateIndex.Q_Y] + 0.0005 * np.sin(phi)
+                nxt[StateIndex.Q_THETA] = s[StateIndex.Q_THETA] + 0.2 * phi * 0.001 / 0.0375
+                nxt[StateIndex.F_X] = resistance + rng.normal(0.0, ph.force_sd)
+                nxt[StateIndex.F_Y] = nxt[StateIndex.F_X] * ph.mu * np.clip(rng.normal(0.0, 0.3) + phi, -0.8, 0.8)
             states.append(s)
             nexts.append(nxt)
             actions.append(a)

@@ -26,18 +26,18 @@ from jenga_core.concepts.concept import Concept
 from jenga_core.experiments.monitor import StepInfo
 from jenga_core.game.records import summarize
 from jenga_core.inference.belief import ConceptInference, OnlineBelief
-from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.primitives.records import StateIndex
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store import schema as db
+from jenga_core.store.cancelled import RunCancelled
 from jenga_core.store.schema import SessionKind
-from jenga_core.store.store import RunCancelled, StoreError, TrialStore
+from jenga_core.store.store import StoreError, TrialStore
 from server.live.events import LiveSink, SampleEvent
 from server.memory import release_freed_memory
 from server.sessions import Session
 
 log = logging.getLogger(__name__)
 
-_FX, _FY, _QX, _P = (STATE_FIELDS.index(n) for n in ("f_x", "f_y", "q_x", "p"))
 CONCEPT_NAMES = tuple(c.label for c in Concept)
 TERMINAL = ("finished", "failed", "cancelled", "interrupted")
 LAB_STOPPED = "the lab stopped"
@@ -341,9 +341,9 @@ class JobMonitor:
             push=info.push,
             sample=info.step,
             global_sample=self.samples,
-            force=(float(s[_FX]), float(s[_FY])),
-            displacement=float(s[_QX]),
-            perturbation=float(s[_P]),
+            force=(float(s[StateIndex.F_X]), float(s[StateIndex.F_Y])),
+            displacement=float(s[StateIndex.Q_X]),
+            perturbation=float(s[StateIndex.P]),
             belief=belief,
             concepts=CONCEPT_NAMES,
         )

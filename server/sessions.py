@@ -26,7 +26,7 @@ import numpy as np
 from jenga_core.concepts.concept import Concept
 from jenga_core.experiments.monitor import StepInfo
 from jenga_core.experiments.play import CameraView
-from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.primitives.records import StateIndex
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.tower import TowerSim
 from server.live.events import CameraEvent, LiveSink, camera_sinks
@@ -37,7 +37,6 @@ from server.schemas import SessionStatus
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-_FX, _FY, _QX = (STATE_FIELDS.index(n) for n in ("f_x", "f_y", "q_x"))
 
 
 class SessionError(Exception):
@@ -177,8 +176,8 @@ class Session:
                 push=info.push,
                 step=info.step,
                 belief=probs,
-                force=(float(state[_FX]), float(state[_FY])),
-                displacement=float(state[_QX]),
+                force=(float(state[StateIndex.F_X]), float(state[StateIndex.F_Y])),
+                displacement=float(state[StateIndex.Q_X]),
             )
         if self._publisher is not None:
             self._publisher.pushed = info.block

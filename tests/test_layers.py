@@ -1,6 +1,6 @@
 """Imports run one way: server -> jenga_core; inside jenga_core, sim at the bottom, then
-primitives, game, store, concepts, models, baselines, inference, control, perception, robot, experiments
-(bench and testing on top)."""
+primitives, game, store, concepts, models, baselines, inference, control, perception, robot, experiments,
+science (the digest that versions them; bench and testing on top)."""
 
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ LAYERS = (
     "perception",
     "robot",
     "experiments",
+    "science",
     "bench",
     "testing",
 )

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any, Self
 
 import numpy as np
+from scipy.special import softmax
 from sklearn.model_selection import KFold
 
 from jenga_core.models.model_file import read_model_file, write_model_file
@@ -161,7 +162,7 @@ class _Mixture:
     def parts(self, design: np.ndarray, min_weight: float) -> tuple[np.ndarray, np.ndarray]:
         """Gating weights (n, H), those below ``min_weight`` dropped and the rest renormalised, and
         expert means (n, H), for ``design`` (n, 13)."""
-        return _pruned(_softmax(design @ self.gate), min_weight), design @ self.coef
+        return _pruned(softmax(design @ self.gate, axis=-1), min_weight), design @ self.coef
 
     def log_likelihood(self, design: np.ndarray, y: np.ndarray, min_weight: float) -> np.ndarray:
         """Log density of ``y`` (n,) per row under the pruned mixture of :meth:`parts`, (n,)."""
@@ -359,16 +360,12 @@ class MixtureOfRegressions:
 # -- helpers of this model ---------------------------------------------------------------------
 
 
-def _softmax(logits: np.ndarray) -> np.ndarray:
-    """Softmax over the last axis."""
-    e = np.exp(logits - logits.max(axis=-1, keepdims=True))
-    return np.asarray(e / e.sum(axis=-1, keepdims=True))
-
-
-def _logsumexp(a: np.ndarray) -> np.ndarray:
-    """Log-sum-exp over the last axis of ``a`` (..., H), (...)."""
-    top = a.max(axis=-1)
-    return np.asarray(top + np.log(np.sum(np.exp(a - top[..., None]), axis=-1)))
+def _logsumexp(a: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Log-sum-exp over ``axis`` of ``a`` (that axis dropped). Not ``scipy.special.logsumexp``:
+    SciPy's sums apart from the largest term (``log1p``), which differs in the last bits, and
+    the mixture's fits, so its cells, would change with it (jenga_core/DECISIONS.md)."""
+    top = a.max(axis=axis, keepdims=True)
+    return np.asarray(np.squeeze(top, axis) + np.log(np.sum(np.exp(a - top), axis=axis)))
 
 
 def _pruned(pi: np.ndarray, min_weight: float) -> np.ndarray:
@@ -523,8 +520,8 @@ def _fit_em(
         logits = _batched(gate, design_t)  # (E, h, n)
         r = (y - _batched(coef, design_t)) / sigma[:, :, None]
         log_joint = logits - 0.5 * r * r - (np.log(sigma)[:, :, None] + 0.5 * np.log(2.0 * np.pi))
-        lse_joint = _logsumexp_1(log_joint)
-        ll = lse_joint - _logsumexp_1(logits)  # (E, n)
+        lse_joint = _logsumexp(log_joint, axis=1)
+        ll = lse_joint - _logsumexp(logits, axis=1)  # (E, n)
         log_joint -= lse_joint[:, None, :]
         new = (np.sum(w[:, 0, :] * ll, axis=1) - 0.5 * cfg.gate_ridge * np.sum(gate**2, axis=(1, 2))) / total
         done = bool(np.all(new - objective < cfg.tolerance))
@@ -542,12 +539,6 @@ def _batched(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     broadcast one), (E, k, m)."""
     e, k, n = a.shape
     return np.asarray((np.ascontiguousarray(a).reshape(e * k, n) @ b).reshape(e, k, b.shape[1]))
-
-
-def _logsumexp_1(a: np.ndarray) -> np.ndarray:
-    """Log-sum-exp over axis 1 of ``a`` (E, h, n), (E, n)."""
-    top = a.max(axis=1)
-    return np.asarray(top + np.log(np.sum(np.exp(a - top[:, None, :]), axis=1)))
 
 
 def _initial_responsibilities(
@@ -609,8 +600,7 @@ def _m_step(
         design_t = design.T
         for _ in range(cfg.gate_steps):
             logits = _batched(gate, design_t)
-            pi = np.exp(logits - logits.max(axis=1, keepdims=True))
-            pi /= pi.sum(axis=1, keepdims=True)
+            pi = softmax(logits, axis=1)
             grad = _batched(resp[:, 1:] - w * pi[:, 1:], design) - cfg.gate_ridge * gate[:, 1:]  # (E, h - 1, d)
             gate[:, 1:] += u @ (((u.T @ grad @ v) / denom) @ np.swapaxes(v, 1, 2))
     return gate, coef, sigma

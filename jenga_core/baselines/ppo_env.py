@@ -38,19 +38,10 @@ from jenga_core.game.play import extract_succeeded
 from jenga_core.game.termination import Termination, TerminationConfig, check
 from jenga_core.primitives.extract import ExtractConfig, TopLayout, extract_place
 from jenga_core.primitives.push import CONTACT_MARGIN, PushConfig, SteppedPush
-from jenga_core.primitives.records import (
-    STATE_DIM,
-    STATE_FIELDS,
-    ExtractionRecord,
-    PushEnd,
-    PushRecord,
-)
+from jenga_core.primitives.records import STATE_DIM, ExtractionRecord, PushEnd, PushRecord, StateIndex
 from jenga_core.sim.blocks import BlockId, TowerConfig, TowerSpec
 from jenga_core.sim.physics import PhysicsConfig
 from jenga_core.sim.tower import FingerConfig, TowerSim
-
-_QX = STATE_FIELDS.index("q_x")
-_P = STATE_FIELDS.index("p")
 
 
 @dataclass(frozen=True)
@@ -213,7 +204,9 @@ class JengaPushEnv(gym.Env[np.ndarray, np.ndarray]):
         reward = 0.0
         if len(push.samples) > n_before:
             next_state = push.state
-            reward = sample_reward(float(next_state[_QX] - state[_QX]), float(next_state[_P]), cfg.reward)
+            reward = sample_reward(
+                float(next_state[StateIndex.Q_X] - state[StateIndex.Q_X]), float(next_state[StateIndex.P]), cfg.reward
+            )
         info: dict[str, Any] = {"block": str(push.block), "push_end": None, "extraction": None, "termination": None}
         observation = push.state
         self.termination = check(sim, cfg.termination)

@@ -19,7 +19,7 @@ from jenga_core.control.hma import HMAConfig, HMAController
 from jenga_core.inference.belief import Belief, ConceptInference, PushBuffer
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.push import PushObservation
-from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import STATE_DIM, StateIndex
 from jenga_core.sim.blocks import BlockId, Position
 
 
@@ -79,8 +79,8 @@ def bench_control(
     rng = np.random.default_rng(seed)
     block = BlockId(5, Position.MIDDLE)
     state0 = np.zeros(STATE_DIM)
-    state0[STATE_FIELDS.index("q_z")] = 0.08
-    state0[STATE_FIELDS.index("J_x")] = -0.0455
+    state0[StateIndex.Q_Z] = 0.08
+    state0[StateIndex.J_X] = -0.0455
     decisions = 0
     act_seconds = 0.0
     rolled: list[int] = []

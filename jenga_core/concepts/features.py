@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_F, STATE_J, STATE_Q
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
 
 FEATURE_FIELDS: tuple[str, ...] = (
@@ -31,10 +31,6 @@ FEATURE_FIELDS: tuple[str, ...] = (
 metres: the angle times the radius of gyration)."""
 
 FEATURE_DIM = len(FEATURE_FIELDS)
-
-_Q = [STATE_FIELDS.index(name) for name in ("q_x", "q_y", "q_z", "q_theta")]
-_F = [STATE_FIELDS.index(name) for name in ("f_x", "f_y")]
-_J = [STATE_FIELDS.index(name) for name in ("J_x", "J_y")]
 
 
 def feature_index(name: str) -> int:
@@ -57,9 +53,9 @@ def concept_features(states: np.ndarray, actions: np.ndarray, next_states: np.nd
             f"got {s.shape}, {a.shape}, {s1.shape}"
         )
     rot = np.array([1.0, 1.0, 1.0, RADIUS_OF_GYRATION])
-    q_before, q_after = s[:, _Q] * rot, s1[:, _Q] * rot
-    f_before, f_after = s[:, _F], s1[:, _F]
-    return np.hstack([q_after, q_after - q_before, f_after, f_after - f_before, s1[:, _J], a])
+    q_before, q_after = s[:, STATE_Q] * rot, s1[:, STATE_Q] * rot
+    f_before, f_after = s[:, STATE_F], s1[:, STATE_F]
+    return np.hstack([q_after, q_after - q_before, f_after, f_after - f_before, s1[:, STATE_J], a])
 
 
 @dataclass(frozen=True)

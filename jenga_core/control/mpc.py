@@ -41,16 +41,9 @@ from jenga_core.game.exploration import ExplorationConfig
 from jenga_core.models.protocol import DynamicsModel, mean_predictor
 from jenga_core.primitives.extract import ExtractConfig
 from jenga_core.primitives.push import PushConfig, PushObservation
-from jenga_core.primitives.records import ACTION_DIM, ACTION_FIELDS, STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, ActionIndex, StateIndex
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
-
-_Q_X = STATE_FIELDS.index("q_x")
-_Q_Y = STATE_FIELDS.index("q_y")
-_Q_THETA = STATE_FIELDS.index("q_theta")
-_P = STATE_FIELDS.index("p")
-_PHI = ACTION_FIELDS.index("phi")
-_W = ACTION_FIELDS.index("w")
 
 
 @dataclass(frozen=True)
@@ -151,8 +144,8 @@ def sample_sequences(previous: np.ndarray, config: MPCConfig, rng: np.random.Gen
 def _actions(pairs: np.ndarray) -> np.ndarray:
     """``(phi, w)`` rows (n, 2) -> model actions (n, 3) with v = 0 (pushing)."""
     out = np.zeros((pairs.shape[0], ACTION_DIM))
-    out[:, _PHI] = pairs[:, 0]
-    out[:, _W] = pairs[:, 1]
+    out[:, ActionIndex.PHI] = pairs[:, 0]
+    out[:, ActionIndex.W] = pairs[:, 1]
     return out
 
 
@@ -252,9 +245,9 @@ def sequence_costs(
     ``previous`` (2,) the action last executed; units as in the module docstring.
     """
     u = config.length_unit
-    qx = (config.goal_displacement - states[..., _Q_X]) / u
-    qy = states[..., _Q_Y] / u
-    qt = config.radius_of_gyration * states[..., _Q_THETA] / u
+    qx = (config.goal_displacement - states[..., StateIndex.Q_X]) / u
+    qy = states[..., StateIndex.Q_Y] / u
+    qt = config.radius_of_gyration * states[..., StateIndex.Q_THETA] / u
     q1, q2, q3 = config.q_weights
     cost = q1 * qx**2 + q2 * qy**2 + q3 * qt**2
     prev = np.broadcast_to(np.asarray(previous, dtype=float).reshape(1, 1, 2), (sequences.shape[0], 1, 2))
@@ -262,7 +255,7 @@ def sequence_costs(
     r1, r2 = config.r_weights
     cost = cost + r1 * (da[..., 0] / config.heading_unit) ** 2 + r2 * (da[..., 1] / u) ** 2
     if p_weight:
-        cost = cost + p_weight * (states[..., _P] / u) ** 2
+        cost = cost + p_weight * (states[..., StateIndex.P] / u) ** 2
     return np.asarray(cost.sum(axis=1))
 
 

@@ -10,11 +10,8 @@ from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
+from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS, ActionIndex, StateIndex
 from jenga_core.store.files import atomic_path
-
-_QX, _FX, _FY = (STATE_FIELDS.index(n) for n in ("q_x", "f_x", "f_y"))
-_PHI, _W = (ACTION_FIELDS.index(n) for n in ("phi", "w"))
 
 
 def plot_controlled_push(
@@ -33,14 +30,14 @@ def plot_controlled_push(
     if len(states) != len(actions) or not len(states):
         raise ValueError(f"need as many states as actions, at least one: got {len(states)} and {len(actions)}")
     steps = np.arange(len(actions))
-    w_mm, phi = 1000 * actions[:, _W], actions[:, _PHI]
+    w_mm, phi = 1000 * actions[:, ActionIndex.W], actions[:, ActionIndex.PHI]
     travel_mm = steps.astype(float)  # one 1 mm sample a step
     fig = Figure(figsize=(10, 4.2), dpi=120)
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.1, 1.0))
     top = fig.add_subplot(grid[:, 0])
     half = 500 * block_width
-    face = 1000 * states[:, _QX]
+    face = 1000 * states[:, StateIndex.Q_X]
     top.fill_betweenx([-half, half], face[-1], face[-1] + 75, color="#d9b382", alpha=0.5, label="block at the end")
     top.plot([face[0], face[0]], [-half, half], color="#8a6d3b", lw=2, label="face at the start")
     colours = colormaps["viridis"](np.linspace(0, 1, len(steps)))
@@ -64,12 +61,12 @@ def plot_controlled_push(
     a.set_ylabel("action")
     a.legend(fontsize=7, frameon=False)
     b = fig.add_subplot(grid[1, 1], sharex=a)
-    b.plot(steps, 1000 * states[:, _QX], color="#1b9e77", label="block displacement (mm)")
+    b.plot(steps, 1000 * states[:, StateIndex.Q_X], color="#1b9e77", label="block displacement (mm)")
     b.set_ylabel("mm")
     b.set_xlabel("step")
     b2 = b.twinx()
-    b2.plot(steps, states[:, _FX], color="#d95f02", label="f_x (N)")
-    b2.plot(steps, states[:, _FY], color="#7570b3", label="f_y (N)")
+    b2.plot(steps, states[:, StateIndex.F_X], color="#d95f02", label="f_x (N)")
+    b2.plot(steps, states[:, StateIndex.F_Y], color="#7570b3", label="f_y (N)")
     b2.set_ylabel("N")
     lines = b.get_lines() + b2.get_lines()
     b.legend(lines, [str(line.get_label()) for line in lines], fontsize=7, frameon=False, loc="upper left")

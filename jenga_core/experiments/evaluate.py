@@ -53,10 +53,11 @@ from jenga_core.models.bnn import BNNConfig
 from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import ExtractionEnd
+from jenga_core.store.cancelled import RunCancelled
 from jenga_core.store.files import atomic_path
 from jenga_core.store.recording import GameRecorder, StoreRecorder
 from jenga_core.store.schema import RunKind, RunStatus, SessionKind, StepKind
-from jenga_core.store.store import RunCancelled, RunInfo, StoreError, TrialStore
+from jenga_core.store.store import RunInfo, StoreError, TrialStore
 
 METHODS = ("hma", "mixture", "feedforward", "ppo")
 """Every method the curve knows, in the order it is drawn."""

@@ -11,7 +11,7 @@ from typing import Protocol, TypeVar
 import numpy as np
 
 from jenga_core.sim.tower import TowerSim
-from jenga_core.store.store import RunCancelled
+from jenga_core.store.cancelled import RunCancelled
 
 T = TypeVar("T")
 R = TypeVar("R")

@@ -52,6 +52,7 @@ from jenga_core.robot.game import RobotGameConfig, play_robot_game
 from jenga_core.robot.interface import Robot, RobotError, RobotObservation
 from jenga_core.robot.perceived import MeasuredInferenceConfig, PerceivedConfig, PerceivedState
 from jenga_core.robot.registry import load_driver
+from jenga_core.sim.streams import TowerStream, tower_rng
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store.recording import GameRecorder
 from jenga_core.store.schema import RunKind, SessionKind, StepKind
@@ -498,11 +499,11 @@ class Games:
 
     def _player(self, tower_seed: int) -> GameController:
         """The model-free player of the request: the oracle, or the exploration policy (its random
-        pushes drawn from the tower's seed, stream 3)."""
+        pushes drawn from the tower's ``TowerStream.EXPLORATION_PLAYER`` generator)."""
         if self.request.player == ORACLE:
             return OracleController()
         base = ExplorationConfig()
-        rng = np.random.default_rng(np.random.SeedSequence([tower_seed, 3]))
+        rng = tower_rng(tower_seed, TowerStream.EXPLORATION_PLAYER)
         return PolicyController(RandomPushPolicy(rng, heading_sd=base.heading_sd, lateral_sd=base.lateral_sd))
 
     def _with_oracle(self, game: GameRecord) -> GameRecord:

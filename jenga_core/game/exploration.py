@@ -21,6 +21,7 @@ from jenga_core.primitives.push import PushConfig, PushObservation, PushTap, pus
 from jenga_core.primitives.records import ExtractionRecord, PushEnd, PushRecord
 from jenga_core.sim.blocks import BlockId, TowerConfig, TowerSpec
 from jenga_core.sim.physics import PhysicsConfig
+from jenga_core.sim.streams import TowerStream, tower_rng
 from jenga_core.sim.tower import TowerSim
 
 MOVABLE_DISPLACEMENT = 0.015
@@ -128,7 +129,7 @@ def explore_tower(
     if watch is not None:
         watch(sim)
     events.tower_started(spec)
-    rng = np.random.default_rng(np.random.SeedSequence([tower_seed, 1]))
+    rng = tower_rng(tower_seed, TowerStream.EXPLORATION)
     policy = RandomPushPolicy(rng, heading_sd=config.heading_sd, lateral_sd=config.lateral_sd)
     layout = TopLayout(first_layer=spec.layers)
     untried = spec.playable_blocks()

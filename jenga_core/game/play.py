@@ -42,6 +42,7 @@ from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord, PushE
 from jenga_core.sim.blocks import BlockId, Position, TowerConfig, TowerSpec
 from jenga_core.sim.physics import PhysicsConfig
 from jenga_core.sim.settle import SettleConfig
+from jenga_core.sim.streams import TowerStream, tower_rng
 from jenga_core.sim.tower import TowerSim
 
 
@@ -199,7 +200,7 @@ class Foresight(Protocol):
 class GameLoop:
     """The game unit: one game of ``controller`` on ``rig`` (see the module docstring).
 
-    Block choice and top slots draw from a generator seeded by ``tower_seed`` (stream 2), so the
+    Block choice and top slots draw from the tower's ``TowerStream.GAME`` generator, so the
     same seed, rig and (deterministic) controller give the same game. ``listener`` hears the game,
     ``tap`` each push step. :meth:`play` runs it to the end; what it has done so far is kept in
     :attr:`pushes`, :attr:`traces`, :attr:`extractions` and :attr:`skipped` (a robot game that an
@@ -219,7 +220,7 @@ class GameLoop:
         self.rig, self.controller, self.tower_seed, self.config = rig, controller, tower_seed, config
         self.events: GameListener = listener or NoGameListener()
         self.tap = tap
-        self.rng = np.random.default_rng(np.random.SeedSequence([tower_seed, 2]))
+        self.rng = tower_rng(tower_seed, TowerStream.GAME)
         self.layout = TopLayout(first_layer=rig.spec.layers)
         self.untried = rig.spec.playable_blocks()
         self.pushes: list[PushRecord] = []

@@ -20,7 +20,7 @@ from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.concepts.plot import CONCEPT_COLOURS
 from jenga_core.inference.belief import ConceptInference, PushBuffer
 from jenga_core.models.protocol import DynamicsModel
-from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.primitives.records import StateIndex
 from jenga_core.store.files import atomic_path
 
 
@@ -58,7 +58,7 @@ def plot_belief_evolution(
     for name, buffer in pushes.items():
         if len(buffer) == 0:
             raise ValueError(f"push {name!r} has no transitions")
-    fx, qx = STATE_FIELDS.index("f_x"), STATE_FIELDS.index("q_x")
+    fx, qx = StateIndex.F_X, StateIndex.Q_X
     fig = Figure(figsize=(5.0 * len(pushes), 8.0), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, len(pushes), squeeze=False, sharex="col")

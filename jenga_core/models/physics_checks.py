@@ -23,12 +23,9 @@ from jenga_core.concepts.concept import Concept
 from jenga_core.concepts.plot import CONCEPT_COLOURS
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.models.transitions import TransitionSet
-from jenga_core.primitives.records import STATE_FIELDS
+from jenga_core.primitives.records import StateIndex
 from jenga_core.store.files import atomic_path
 
-_FX = STATE_FIELDS.index("f_x")
-_FY = STATE_FIELDS.index("f_y")
-_QZ = STATE_FIELDS.index("q_z")
 MOVING: tuple[Concept, ...] = (Concept.EASY_MOVE, Concept.HARD_MOVE)
 """The concepts of a block that moves."""
 
@@ -103,8 +100,8 @@ def friction_cone(
     cfg = config or FrictionConeConfig()
     rows = _contact(data)
     pred = _predicted(model, rows)
-    inside = _inside(pred[:, _FX], pred[:, _FY], cfg)
-    measured = _inside(rows.next_states[:, _FX], rows.next_states[:, _FY], cfg)
+    inside = _inside(pred[:, StateIndex.F_X], pred[:, StateIndex.F_Y], cfg)
+    measured = _inside(rows.next_states[:, StateIndex.F_X], rows.next_states[:, StateIndex.F_Y], cfg)
     per_concept = tuple(
         (c.label, int(np.sum(rows.concepts == c)), float(np.mean(inside[rows.concepts == c])))
         for c in Concept
@@ -148,9 +145,9 @@ def resistance_height(model: DynamicsModel, data: TransitionSet) -> ResistanceFi
     rows = data.take(np.isin(data.concepts, [int(c) for c in MOVING]))
     if len(rows) == 0:
         raise ValueError("no moving samples (concepts easy move / hard move)")
-    fx = _predicted(model, rows)[:, _FX]
-    measured = rows.next_states[:, _FX]
-    qz = rows.states[:, _QZ]
+    fx = _predicted(model, rows)[:, StateIndex.F_X]
+    measured = rows.next_states[:, StateIndex.F_X]
+    qz = rows.states[:, StateIndex.Q_Z]
     layers = np.unique(rows.layer)
     return ResistanceFigures(
         rows=len(rows),
@@ -179,12 +176,18 @@ def plot_friction_cone(
     fig = Figure(figsize=(5.5, 5.0), dpi=110)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    ax.scatter(rows.next_states[:, _FY], rows.next_states[:, _FX], s=4, c="0.8", label="measured")
+    ax.scatter(rows.next_states[:, StateIndex.F_Y], rows.next_states[:, StateIndex.F_X], s=4, c="0.8", label="measured")
     for c in Concept:
         mask = rows.concepts == c
         if np.any(mask):
-            ax.scatter(pred[mask, _FY], pred[mask, _FX], s=6, color=CONCEPT_COLOURS[c], label=f"predicted, {c.label}")
-    top = max(float(np.max(pred[:, _FX])), float(np.max(rows.next_states[:, _FX])), 0.1)
+            ax.scatter(
+                pred[mask, StateIndex.F_Y],
+                pred[mask, StateIndex.F_X],
+                s=6,
+                color=CONCEPT_COLOURS[c],
+                label=f"predicted, {c.label}",
+            )
+    top = max(float(np.max(pred[:, StateIndex.F_X])), float(np.max(rows.next_states[:, StateIndex.F_X])), 0.1)
     fx = np.array([0.0, top])
     ax.plot(cfg.mu * fx, fx, "k-", lw=1)
     ax.plot(-cfg.mu * fx, fx, "k-", lw=1, label=f"cone, mu = {cfg.mu}")

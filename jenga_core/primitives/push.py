@@ -18,11 +18,9 @@ from typing import Protocol
 import numpy as np
 
 from jenga_core.primitives.extract import protrusion
-from jenga_core.primitives.records import ACTION_DIM, STATE_FIELDS, PushEnd, PushRecord, Sample
+from jenga_core.primitives.records import ACTION_DIM, PushEnd, PushRecord, Sample, StateIndex
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import TowerSim
-
-_P = STATE_FIELDS.index("p")
 
 
 @dataclass(frozen=True)
@@ -288,7 +286,7 @@ class SteppedPush:
             elif self._max_steps <= 0:
                 self.end = PushEnd.MAX_DISTANCE
             self.state = observe(sim, block, self.frame)
-            self._p0 = float(self.state[_P])
+            self._p0 = float(self.state[StateIndex.P])
         except BaseException:
             self._leave()
             raise
@@ -302,7 +300,11 @@ class SteppedPush:
     def observation(self) -> PushObservation:
         """What a policy sees before the next step."""
         return PushObservation(
-            self.block, len(self.samples), self.state, float(self.target[0] - self._start_x), float(self.state[0])
+            self.block,
+            len(self.samples),
+            self.state,
+            float(self.target[0] - self._start_x),
+            float(self.state[StateIndex.Q_X]),
         )
 
     def step(self, action: np.ndarray) -> PushEnd | None:
@@ -342,16 +344,16 @@ class SteppedPush:
             self.end = PushEnd.FORCE_LIMIT
         elif self._extractable(next_state):
             self.end = PushEnd.EXTRACTABLE
-        elif perturbation_tripped(cfg, self._p0, float(next_state[_P])):
+        elif perturbation_tripped(cfg, self._p0, float(next_state[StateIndex.P])):
             self.end = PushEnd.PERTURBATION
-        elif self.goal_displacement is not None and next_state[0] >= self.goal_displacement:
+        elif self.goal_displacement is not None and next_state[StateIndex.Q_X] >= self.goal_displacement:
             self.end = PushEnd.GOAL
         elif len(self.samples) >= self._max_steps:
             self.end = PushEnd.MAX_DISTANCE
         return self.end
 
     def _extractable(self, state: np.ndarray) -> bool:
-        if self.extract_displacement is None or state[0] < self.extract_displacement:
+        if self.extract_displacement is None or state[StateIndex.Q_X] < self.extract_displacement:
             return False
         return self.min_protrusion is None or protrusion(self.sim, self.block) >= self.min_protrusion
 
@@ -383,7 +385,7 @@ class SteppedPush:
             position=int(self.block.position),
             end=end,
             samples=tuple(self.samples),
-            displacement=float(self.state[0]),
+            displacement=float(self.state[StateIndex.Q_X]),
             max_force=self.peak,
             perturbation=self.sim.tower_perturbation(exclude=self.block),
         )

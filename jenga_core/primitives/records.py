@@ -28,6 +28,37 @@ STATE_DIM = len(STATE_FIELDS)
 ACTION_DIM = len(ACTION_FIELDS)
 
 
+class StateIndex(enum.IntEnum):
+    """Where each field of a state vector sits (:data:`STATE_FIELDS` names them, in order):
+    ``state[StateIndex.Q_X]`` is the block's displacement along the push axis, metres."""
+
+    Q_X = 0
+    Q_Y = 1
+    Q_Z = 2
+    Q_THETA = 3
+    F_X = 4
+    F_Y = 5
+    P = 6
+    J_X = 7
+    J_Y = 8
+
+
+STATE_Q = slice(StateIndex.Q_X, StateIndex.Q_THETA + 1)
+"""The block's planar configuration ``q = (q_x, q_y, q_z, q_theta)`` within a state vector."""
+STATE_F = slice(StateIndex.F_X, StateIndex.F_Y + 1)
+"""The applied force ``f = (f_x, f_y)`` within a state vector."""
+STATE_J = slice(StateIndex.J_X, StateIndex.J_Y + 1)
+"""The robot's planar pose ``J = (J_x, J_y)`` within a state vector."""
+
+
+class ActionIndex(enum.IntEnum):
+    """Where each field of an action vector sits (:data:`ACTION_FIELDS` names them, in order)."""
+
+    PHI = 0
+    W = 1
+    V = 2
+
+
 class PushEnd(enum.StrEnum):
     """Why a push ended."""
 

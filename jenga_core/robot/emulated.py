@@ -61,6 +61,10 @@ from jenga_core.sim.tower import Snapshot, TowerSim
 
 BACKGROUND = -1
 """Segmentation label of every pixel that shows no block (table, probe, sky)."""
+MOTION_STREAM = 1
+"""The stream of the tower's seed the motion error draws (unless ``motion_seed`` is given):
+the number ``TowerStream.EXPLORATION`` also has, kept so emulated runs replay as recorded
+(jenga_core/DECISIONS.md, "random streams")."""
 
 
 @dataclass(frozen=True)
@@ -407,7 +411,7 @@ class EmulatedRig:
         self._reading = sensors.read()
         motion_seed = self.config.motion_seed
         self._motion_rng = np.random.default_rng(
-            np.random.SeedSequence([seed, 1]) if motion_seed is None else motion_seed
+            np.random.SeedSequence([seed, MOTION_STREAM]) if motion_seed is None else motion_seed
         )
         self._motion_error = None
         self._layout = TopLayout(first_layer=sim.spec.layers)

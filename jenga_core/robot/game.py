@@ -105,11 +105,15 @@ from jenga_core.primitives.push import (
 from jenga_core.primitives.records import (
     ACTION_DIM,
     STATE_DIM,
+    STATE_F,
+    STATE_J,
+    STATE_Q,
     ExtractionEnd,
     ExtractionRecord,
     PushEnd,
     PushRecord,
     Sample,
+    StateIndex,
 )
 from jenga_core.robot.estimator import BlockEstimator, half_turn
 from jenga_core.robot.interface import (
@@ -139,11 +143,6 @@ from jenga_core.robot.transfer import (
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.sensing import NoiseConfig
 from jenga_core.sim.settle import SettleConfig
-
-_Q = slice(0, 4)
-_F = slice(4, 6)
-_P = 6
-_J = slice(7, 9)
 
 FrameHook = Callable[[RobotObservation, BlockEstimator], None]
 """Told every camera observation of a push and the estimator that has just seen it (a live
@@ -443,13 +442,13 @@ class _PushRun:
         cfg = self.config
         first = self._sense()
         state = first.state
-        p0 = float(state[_P])
+        p0 = float(state[StateIndex.P])
         self.force.start(first.reading.force, first.reading.time)
         if self.max_steps <= 0:
             return PushEnd.MAX_DISTANCE
         while True:
             obs = PushObservation(
-                self.block, len(self.samples), state, float(self.target[0] - self.start_x), float(state[0])
+                self.block, len(self.samples), state, float(self.target[0] - self.start_x), float(state[StateIndex.Q_X])
             )
             action = _action(self.policy.act(obs))
             if self.tap is not None:
@@ -474,11 +473,11 @@ class _PushRun:
         margin = self.player.options.handover_margin
         if force > cfg.force_limit:
             return PushEnd.FORCE_LIMIT
-        if extract_displacement is not None and min(state[0], reach - margin) >= extract_displacement:
+        if extract_displacement is not None and min(state[StateIndex.Q_X], reach - margin) >= extract_displacement:
             return PushEnd.EXTRACTABLE
-        if perturbation_tripped(cfg, p0, float(state[_P])):
+        if perturbation_tripped(cfg, p0, float(state[StateIndex.P])):
             return PushEnd.PERTURBATION
-        if goal is not None and min(state[0], reach) >= goal:
+        if goal is not None and min(state[StateIndex.Q_X], reach) >= goal:
             return PushEnd.GOAL
         if len(self.samples) >= self.max_steps:
             return PushEnd.MAX_DISTANCE
@@ -550,9 +549,9 @@ class _PushRun:
             position=int(self.block.position),
             end=end,
             samples=tuple(self.samples),
-            displacement=float(last[0]),
+            displacement=float(last[StateIndex.Q_X]),
             max_force=self.peak,
-            perturbation=float(last[_P]),
+            perturbation=float(last[StateIndex.P]),
             wall_time=time.perf_counter() - wall0,
         )
 
@@ -726,7 +725,7 @@ class RobotPlayer:
             if self.perturbation is not None:
                 self.perturbation.gone(block)
         else:
-            self.estimator.moved(block, run.states()[-1][_Q])
+            self.estimator.moved(block, run.states()[-1][STATE_Q])
             if self.perturbation is not None and run.sensed:
                 pose = run.sensed[-1].pose
                 self.perturbation.moved(block, pose[:3], float(pose[3]))
@@ -750,18 +749,18 @@ class RobotPlayer:
         if seen is not None:
             seen(reading, self.estimator)
         s = np.empty(STATE_DIM)
-        s[_Q] = q
-        s[_F] = frame.vec_to_frame(reading.force)[:2]
-        s[_J] = frame.to_frame(reading.finger_position)[:2]
-        s[_P] = 0.0
+        s[STATE_Q] = q
+        s[STATE_F] = frame.vec_to_frame(reading.force)[:2]
+        s[STATE_J] = frame.to_frame(reading.finger_position)[:2]
+        s[StateIndex.P] = 0.0
         if self.perturbation is not None:
             assert reading.image is not None
-            s[_P] = self.perturbation.estimate(reading.image, exclude=block, fingertip=fingertip).p
+            s[StateIndex.P] = self.perturbation.estimate(reading.image, exclude=block, fingertip=fingertip).p
         exact = None
         if truth is not None and self.watch is not None:
             p_true = self.watch.perturbation(truth, exclude=block)
             if self.perturbation is None:
-                s[_P] = p_true + self._rng.normal(0.0, self._p_sd) if self._p_sd > 0 else p_true
+                s[StateIndex.P] = p_true + self._rng.normal(0.0, self._p_sd) if self._p_sd > 0 else p_true
             exact = _true_state(block, frame, truth, p_true)
         world = frame.to_world(q[:3])
         pose = np.array([world[0], world[1], world[2], frame.yaw + q[3]])

@@ -58,17 +58,21 @@ from jenga_core.perception.camera import Camera
 from jenga_core.perception.segment import Segmenter
 from jenga_core.perception.tracker import Fingertip, PushTracker, TrackerConfig
 from jenga_core.primitives.push import ConstantPush, PushConfig, PushFrame, PushObservation, PushPolicy, push
-from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, PushEnd, PushRecord
+from jenga_core.primitives.records import (
+    STATE_DIM,
+    STATE_F,
+    STATE_FIELDS,
+    STATE_J,
+    STATE_Q,
+    PushEnd,
+    PushRecord,
+    StateIndex,
+)
 from jenga_core.robot.emulated import render_rgb, render_segmentation
 from jenga_core.robot.estimator import BlockEstimator
 from jenga_core.sim.blocks import BlockId, Position
 from jenga_core.sim.sensing import NoiseConfig
 from jenga_core.sim.tower import TowerSim
-
-_Q = slice(0, 4)
-_F = slice(4, 6)
-_P = 6
-_J = slice(7, 9)
 
 
 @dataclass(frozen=True)
@@ -227,16 +231,16 @@ class PerceivedState:
     def _estimate(self, step: int, truth: np.ndarray, t: float) -> np.ndarray:
         truth = np.asarray(truth, dtype=float).reshape(STATE_DIM)
         est = np.empty(STATE_DIM)
-        est[_F] = self.force.read(truth[_F], t)
-        est[_P] = truth[_P] + self.rng.normal(0.0, self._p_std)
-        est[_J] = truth[_J] + self.rng.normal(0.0, self._finger_sd, 2)
+        est[STATE_F] = self.force.read(truth[STATE_F], t)
+        est[StateIndex.P] = truth[StateIndex.P] + self.rng.normal(0.0, self._p_std)
+        est[STATE_J] = truth[STATE_J] + self.rng.normal(0.0, self._finger_sd, 2)
         # the tracker holds the block against the fingertip where the robot measures it (J, not
         # the live simulation: after a push's last sample the probe has already retracted)
         frame = self._estimator().frame
         assert frame is not None  # begin_push set it
-        fingertip = (frame.to_world(np.array([est[_J][0], est[_J][1], 0.0])), self._finger_radius)
+        fingertip = (frame.to_world(np.array([est[STATE_J][0], est[STATE_J][1], 0.0])), self._finger_radius)
         t0 = time.perf_counter()
-        est[_Q] = self._see(fingertip)
+        est[STATE_Q] = self._see(fingertip)
         seconds = time.perf_counter() - t0
         assert self._block is not None
         self.samples.append(PerceivedSample(self._block, step, truth, est, seconds))

@@ -42,6 +42,7 @@ from jenga_core.primitives.records import (
 )
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
+from jenga_core.store.cancelled import RunCancelled
 from jenga_core.store.engine import checkpoint, current_revision, head_revision, make_engine, upgrade
 from jenga_core.store.leaves import leaves
 from jenga_core.store.summaries import document_summary, recorded_summaries
@@ -94,11 +95,6 @@ class _WriteLock:
                 f"the trial database cannot be written ({reason}): free disk space or make it writable;"
                 " nothing of this write was kept, everything before it is"
             ) from exc
-
-
-class RunCancelled(Exception):  # noqa: N818 - a request, not an error
-    """Raised inside :meth:`TrialStore.closing` to stop a run on request: it closes as
-    ``cancelled`` with the exception's message, and everything it committed stays."""
 
 
 class UnknownRunError(StoreError, LookupError):

@@ -29,7 +29,8 @@ from jenga_core.experiments.monitor import QuietMonitor
 from jenga_core.experiments.play import run_model_folder
 from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
-from jenga_core.store.store import RunCancelled, StoreError, TrialStore
+from jenga_core.store.cancelled import RunCancelled
+from jenga_core.store.store import StoreError, TrialStore
 
 TINY = EvaluateConfig(methods=("hma",), budgets=(12,), attempts=1, test_towers=1, max_pushes=1, bnn_iterations=200)
 

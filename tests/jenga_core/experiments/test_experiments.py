@@ -14,7 +14,8 @@ from jenga_core.experiments.play import Games, PlayRequest
 from jenga_core.primitives.records import ACTION_DIM, STATE_DIM
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store import schema as db
-from jenga_core.store.store import RunCancelled, TrialStore
+from jenga_core.store.cancelled import RunCancelled
+from jenga_core.store.store import TrialStore
 
 
 class Recording(QuietMonitor):
