@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
+from jenga_core.perception.camera import Camera
 from jenga_core.primitives.push import PushConfig, pre_contact
 from jenga_core.primitives.records import ExtractionEnd
-from jenga_core.robot.camera import project_points
 from jenga_core.robot.emulated import BACKGROUND, EmulatedRig, EmulatedRigConfig
 from jenga_core.robot.interface import EmergencyStop, Motion, RobotError, RobotObservation, check_observation
 from jenga_core.sim.blocks import BlockId, Position
@@ -183,7 +183,7 @@ def test_the_image_and_the_masks_change_when_a_block_is_pushed_out(rig: Emulated
     assert changed_pushed > 200, changed_pushed
     # The block's mask moves the way its projected centre does.
     model, data = rig.sim.model, rig.sim.data
-    proj = project_points(model, data, "rig", np.stack([centre_before, centre_after]), width=W, height=H)
+    proj = Camera.from_mujoco(model, data, "rig", W, H).project(np.stack([centre_before, centre_after]))
     moved = []
     for seg in (seg_before, seg_after):
         rows, cols = np.nonzero(seg == block.index)
@@ -199,14 +199,15 @@ def test_each_visible_block_mask_lies_where_the_block_projects(rig: EmulatedRig)
     assert seg is not None and seg.shape == (H, W) and seg.dtype == np.int32
     assert seg.min() == BACKGROUND and (seg == BACKGROUND).mean() > 0.5  # mostly table and sky
     sim = rig.sim
+    camera = Camera.from_sim(sim, "rig", W, H)
     seen = [i for i in range(sim.n_blocks) if (seg == i).any()]
     assert len(seen) >= 40  # the camera sees most blocks; hidden ones may be absent
     kernel = np.ones((5, 5), np.uint8)
     for index in seen:
         block = BlockId.from_index(index)
-        uv = project_points(sim.model, sim.data, "rig", _corners(sim, block), width=W, height=H)
+        uv = camera.project(_corners(sim, block))  # pixel centres at whole (u, v): filled as they are
         hull = np.zeros((H, W), np.uint8)
-        cv2.fillConvexPoly(hull, cv2.convexHull(np.round(uv - 0.5).astype(np.int32)), 1)
+        cv2.fillConvexPoly(hull, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
         inside = cv2.dilate(hull, kernel)[seg == index]
         assert inside.mean() > 0.99, f"{block}: {1 - inside.mean():.1%} of its mask outside its projection"
     # The bottom-middle block shows only its end face towards the camera: the mask's centroid
@@ -218,8 +219,8 @@ def test_each_visible_block_mask_lies_where_the_block_projects(rig: EmulatedRig)
     cam = sim.data.cam_xpos[sim.model.camera("rig").id]
     face = max(faces, key=lambda f: float((f - pose.position) @ (cam - f)))
     rows, cols = np.nonzero(seg == block.index)
-    centroid = np.array([cols.mean() + 0.5, rows.mean() + 0.5])
-    expected = project_points(sim.model, sim.data, "rig", face, width=W, height=H)[0]
+    centroid = np.array([cols.mean(), rows.mean()])
+    expected = camera.project(face)[0]
     assert np.linalg.norm(centroid - expected) < 2.0, (centroid, expected)
 
 
