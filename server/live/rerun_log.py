@@ -1,26 +1,12 @@
 """Rerun streams of runs: one recording per run, live to a locally served web viewer, saved as .rrd.
 
-Each run of the trial database gets its own ``rerun.RecordingStream`` with the explicit recording
-id ``jenga-run-<run_id>`` (:func:`recording_id`) and the application id ``jenga-lab``. The stream
+Each run of the trial database gets its own ``rerun.RecordingStream``. The stream
 sends to two sinks at once: a gRPC client connection to the lab's one rerun gRPC server (live;
 the server relays to every connected viewer and buffers for viewers that connect late), and the
 file ``<rrd_dir>/run-<run_id>.rrd`` (saved; finalised, footer included, when the run ends).
 
-Entities, on the timelines ``sample`` (``SampleEvent.global_sample``, the sample's index in the
-run) and ``push`` (``SampleEvent.push``, the push's ordinal in the run):
-
-- ``force/fx``, ``force/fy``: the measured force in the push frame, newtons;
-- ``block/displacement_mm``: the pushed block's displacement along the push, millimetres;
-- ``tower/perturbation_mm``: the tower perturbation p, millimetres;
-- ``belief/<concept>``: the belief in each concept after the sample (a probability, 0..1);
-- ``belief/bars``: the belief vector as a bar chart, one bar per concept in the order of
-  ``SampleEvent.concepts`` (rerun's bar chart has no labels; the dashboard labels its own bars);
-- ``camera/overlay`` (robot sessions' games only, every few samples: ``CameraEvent``): the rig
-  camera's 280x280 patch around the pushed block with the segmenter's instances blended over it
-  in colours and the tracked block's silhouette outlined in red (:func:`camera_overlay`), as a
-  JPEG; the run's blueprint gains a 2D view of it with the first image.
-
-Millimetres are for people reading the plots; everything handed in is SI (metres, newtons).
+Ids, timelines and entities: :mod:`server.live.rerun_entities`; the layout:
+:mod:`server.live.rerun_blueprint`; camera images: :mod:`server.live.rerun_overlay`.
 
 Threads: every rerun call is made by one writer thread that this object owns. The ``LiveSink``
 methods only put the event on a queue (microseconds) and never raise; samples are written in
@@ -53,39 +39,35 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import urlencode
 
-import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr
-import rerun.blueprint as rrb
 from rerun.components import TensorDataBatch
 
 from server.live.events import BlockBox, CameraEvent, SampleEvent, TowerFrame
+from server.live.rerun_blueprint import run_blueprint
+from server.live.rerun_entities import (
+    APPLICATION_ID,
+    BELIEF_BARS,
+    CAMERA,
+    DISPLACEMENT,
+    FORCE_X,
+    FORCE_Y,
+    MM_PER_M,
+    PERTURBATION,
+    PUSH_TIMELINE,
+    SAMPLE_TIMELINE,
+    SERVER_RECORDING_ID,
+    belief_entity,
+    recording_id,
+)
+from server.live.rerun_overlay import overlay_jpeg
 
 log = logging.getLogger(__name__)
-
-APPLICATION_ID = "jenga-lab"
-"""The rerun application id of every recording of the lab (they share one blueprint)."""
-
-SERVER_RECORDING_ID = "jenga-lab-live"
-"""The recording that holds the gRPC server open (it carries no data)."""
-
-SAMPLE_TIMELINE = "sample"
-PUSH_TIMELINE = "push"
-FORCE_X = "force/fx"
-FORCE_Y = "force/fy"
-DISPLACEMENT = "block/displacement_mm"
-PERTURBATION = "tower/perturbation_mm"
-BELIEF = "belief"
-BELIEF_BARS = "belief/bars"
-CAMERA = "camera/overlay"
-
-MM_PER_M = 1000.0
 
 _MAX_BATCH = 4096
 _MAX_PENDING_IMAGES = 32
 """Camera images queued for the writer beyond which new ones are dropped (counted)."""
-JPEG_QUALITY = 85
 
 
 class RerunLogError(RuntimeError):
@@ -102,16 +84,6 @@ class RerunPortInUseError(RerunLogError):
         self.port = port
 
 
-def recording_id(run_id: int) -> str:
-    """The explicit rerun recording id of run ``run_id``."""
-    return f"jenga-run-{run_id}"
-
-
-def belief_entity(concept: str) -> str:
-    """The entity path of one concept's belief series (the name escaped as one path part)."""
-    return str(rr.new_entity_path([BELIEF, concept]))
-
-
 def viewer_link(viewer_base: str, *urls: str) -> str:
     """A web viewer page opening ``urls`` (a ``rerun+http://.../proxy`` gRPC server, an http(s)
     URL of an .rrd file, ...): the viewer reads each from a ``url`` query parameter."""
@@ -125,30 +97,6 @@ def replay_url(viewer_base: str, rrd_http_url: str) -> str:
     .rrd is served. The browser fetches the file from the viewer's page, so a server on another
     origin must answer it with ``Access-Control-Allow-Origin`` (CORS)."""
     return viewer_link(viewer_base, rrd_http_url)
-
-
-def run_blueprint(camera: bool = False) -> rrb.Blueprint:
-    """The layout of a run: force plot, displacement/perturbation plot, belief series and bars,
-    and with ``camera`` the robot camera's segmentation overlay; the time panel on the ``sample``
-    timeline, following the newest sample."""
-    views: list[rrb.View] = [
-        rrb.TimeSeriesView(name="Force (N)", origin="/force"),
-        rrb.TimeSeriesView(
-            name="Displacement, perturbation (mm)",
-            origin="/",
-            contents=[f"+ /{DISPLACEMENT}", f"+ /{PERTURBATION}"],
-        ),
-        rrb.TimeSeriesView(name="Belief", origin=f"/{BELIEF}", contents=["+ $origin/**", f"- /{BELIEF_BARS}"]),
-        rrb.BarChartView(name="Belief per concept (concept order)", origin=f"/{BELIEF_BARS}"),
-    ]
-    if camera:
-        views.append(rrb.Spatial2DView(name="Camera: segmentation, tracked block (red)", origin=f"/{CAMERA}"))
-    return rrb.Blueprint(
-        rrb.Grid(*views),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=SAMPLE_TIMELINE, state="collapsed", play_state="following"),
-    )
 
 
 # --- what the sink methods hand to the writer thread ---
@@ -187,33 +135,6 @@ class _Run:
     concepts: set[str] = field(default_factory=set)
     camera: bool = False
     """Whether the run's blueprint shows the camera yet."""
-
-
-def _label_colours(n: int) -> np.ndarray:
-    """(n + 1, 3) uint8 RGB: black for the background (0), then well-spread hues per instance."""
-    hues = (np.arange(n + 1) * 47) % 180
-    hsv = np.stack([hues, np.full(n + 1, 200), np.full(n + 1, 255)], axis=1).astype(np.uint8)[None]
-    rgb = np.asarray(cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB), dtype=np.uint8)[0]
-    rgb[0] = 0
-    return rgb
-
-
-def camera_overlay(patch: np.ndarray, labels: np.ndarray, tracked: np.ndarray, alpha: float = 0.45) -> np.ndarray:
-    """The camera patch (h, w, 3) uint8 RGB with the instance ``labels`` (h, w) int blended over it
-    (``alpha`` of a colour per instance, the background left as it is) and the outline of the
-    ``tracked`` silhouette (h, w) bool drawn in red, 2 pixels: (h, w, 3) uint8 RGB."""
-    image = np.asarray(patch, dtype=np.uint8)
-    lab = np.asarray(labels).astype(np.int64)
-    if image.ndim != 3 or image.shape[2] != 3 or lab.shape != image.shape[:2] or np.shape(tracked) != lab.shape:
-        raise ValueError(f"camera_overlay needs (h, w, 3), (h, w), (h, w); got {image.shape}, {lab.shape}")
-    colours = _label_colours(int(max(lab.max(initial=0), 0)))[np.clip(lab, 0, None)]
-    blended = image.astype(np.float32)
-    fg = lab > 0
-    blended[fg] = (1 - alpha) * blended[fg] + alpha * colours[fg]
-    out = np.ascontiguousarray(np.clip(blended, 0, 255).astype(np.uint8))
-    contours, _ = cv2.findContours(np.asarray(tracked, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(out, contours, -1, (255, 0, 0), 2)
-    return out
 
 
 def _bar_chart_rows(values: np.ndarray) -> pa.Array | None:
@@ -696,15 +617,10 @@ class RerunLog:
         if not run.camera:
             stream.send_blueprint(run_blueprint(camera=True))
             run.camera = True
-        overlay = camera_overlay(event.patch, event.labels, event.tracked)
-        ok, jpeg = cv2.imencode(
-            ".jpg", cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
-        )
-        if not ok:
-            raise ValueError("the camera overlay could not be encoded as JPEG")
+        jpeg = overlay_jpeg(event.patch, event.labels, event.tracked)
         stream.set_time(SAMPLE_TIMELINE, sequence=event.global_sample)
         stream.set_time(PUSH_TIMELINE, sequence=event.push)
-        stream.log(CAMERA, rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
+        stream.log(CAMERA, rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
 
     def _write_samples(self, run_id: int, events: list[SampleEvent]) -> None:
         if not events:

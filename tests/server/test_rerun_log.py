@@ -18,20 +18,17 @@ from rerun.chunk import RrdReader, StoreEntry
 
 from server.live import rerun_log
 from server.live.events import BlockBox, LiveSink, SampleEvent, TowerFrame
-from server.live.rerun_log import (
+from server.live.rerun_entities import (
     APPLICATION_ID,
     BELIEF_BARS,
     DISPLACEMENT,
     FORCE_X,
     FORCE_Y,
     PERTURBATION,
-    RerunLog,
-    RerunPortInUseError,
     belief_entity,
     recording_id,
-    replay_url,
-    rerun_binary,
 )
+from server.live.rerun_log import RerunLog, RerunPortInUseError, replay_url, rerun_binary
 
 CONCEPTS = ("free", "stuck", "loose block")
 

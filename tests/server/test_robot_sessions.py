@@ -28,7 +28,8 @@ from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.live.events import BlockBox, CameraEvent, SampleEvent, TowerFrame
-from server.live.rerun_log import CAMERA, RerunLog, camera_overlay
+from server.live.rerun_entities import CAMERA
+from server.live.rerun_log import RerunLog
 from server.robot_play import ROBOT_HANDOVER_MARGIN, ROBOT_MOTIONS_PER_SAMPLE, calibration_file, robot_play_fields
 from server.settings import Settings
 
@@ -218,23 +219,6 @@ def test_driver_games_take_the_drivers_calibrated_noise_where_it_was_measured(tm
 
 def _with_observation(settings: Settings, observation: str) -> Settings:
     return settings.model_copy(update={"robot_observation": observation})
-
-
-def test_the_camera_overlay_colours_instances_and_outlines_the_tracked_block() -> None:
-    patch = np.full((40, 40, 3), 100, np.uint8)
-    labels = np.zeros((40, 40), np.int32)
-    labels[5:15, 5:35] = 1
-    labels[20:30, 5:35] = 2
-    tracked = np.zeros((40, 40), bool)
-    tracked[20:30, 5:35] = True
-    out = camera_overlay(patch, labels, tracked)
-    assert out.shape == (40, 40, 3) and out.dtype == np.uint8
-    np.testing.assert_array_equal(out[35, 35], patch[35, 35])  # background untouched
-    assert not np.array_equal(out[10, 20], patch[10, 20])  # an instance is tinted
-    assert not np.array_equal(out[10, 20], out[25, 15])  # another instance, another colour
-    assert tuple(out[20, 20]) == (255, 0, 0)  # the tracked block's outline is red
-    with pytest.raises(ValueError, match="camera_overlay"):
-        camera_overlay(patch, labels[:10], tracked)
 
 
 def test_the_rerun_log_records_camera_images_on_the_sample_timeline(tmp_path: Path) -> None:
