@@ -22,10 +22,11 @@ from fastapi.staticfiles import StaticFiles
 
 from jenga_core.experiments.assemble import import_curve
 from jenga_core.experiments.cells import CellFolderError
+from jenga_core.files import DiskUnavailable
 from jenga_core.inference.belief import ConceptInference
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.hma import HMAModel
-from jenga_core.store.store import StoreError, StoreUnavailable, TrialStore, UnknownRunError
+from jenga_core.store.store import StoreError, TrialStore, UnknownRunError
 from server.access import TokenGate
 from server.api.errors import VALIDATION_RESPONSE, error_body, install_error_handlers
 from server.api.routes import jobs as jobs_routes
@@ -113,8 +114,8 @@ def create_app(settings: Settings) -> FastAPI:
     install_error_handlers(app)
     app.include_router(viewers.router)  # /viewers/...: the viewers through the lab's address
 
-    @app.exception_handler(StoreUnavailable)
-    async def store_unavailable(_: Request, exc: StoreUnavailable) -> JSONResponse:
+    @app.exception_handler(DiskUnavailable)  # the database's StoreUnavailable is one
+    async def store_unavailable(_: Request, exc: DiskUnavailable) -> JSONResponse:
         return JSONResponse(status_code=503, content=error_body(str(exc)))
 
     @app.exception_handler(StoreError)

@@ -1,4 +1,5 @@
-"""Imports run one way: server -> jenga_core; inside jenga_core, sim at the bottom, then
+"""Imports run one way: server -> jenga_core; inside jenga_core, files (whole-or-nothing writes)
+and sim at the bottom, then
 primitives, game, store, concepts, models, baselines, inference, control, perception, robot, experiments,
 science (the digest that versions them; bench and testing on top)."""
 
@@ -9,6 +10,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = (
+    "files",
     "sim",
     "primitives",
     "game",

@@ -27,7 +27,7 @@ from sklearn.mixture import BayesianGaussianMixture
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.concepts.features import FEATURE_DIM, FEATURE_FIELDS, FeatureScale
 from jenga_core.concepts.naming import NamingConfig, name_cluster
-from jenga_core.store.files import write_text
+from jenga_core.files import write_text
 
 FORMAT_VERSION = 1
 

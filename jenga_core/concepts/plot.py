@@ -14,8 +14,8 @@ from matplotlib.figure import Figure
 from jenga_core.concepts.clustering import ConceptSet
 from jenga_core.concepts.concept import Concept
 from jenga_core.concepts.features import feature_index
+from jenga_core.files import atomic_path
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
-from jenga_core.store.files import atomic_path
 
 CONCEPT_COLOURS: Mapping[Concept, str] = MappingProxyType(
     {

@@ -10,8 +10,8 @@ from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from jenga_core.files import atomic_path
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS, ActionIndex, StateIndex
-from jenga_core.store.files import atomic_path
 
 
 def plot_controlled_push(

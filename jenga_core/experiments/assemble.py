@@ -20,7 +20,7 @@ from jenga_core.experiments.evaluate import (
     summarise,
     write_csv,
 )
-from jenga_core.store.files import write_text
+from jenga_core.files import write_text
 from jenga_core.store.schema import RunKind, StepKind
 from jenga_core.store.store import TrialStore
 

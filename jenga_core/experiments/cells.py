@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from jenga_core import SCIENCE_VERSION
-from jenga_core.store.files import write_text
+from jenga_core.files import write_text
 
 GRID_FILE = "grid.json"
 CEILING_FILE = "ceiling.json"

@@ -45,6 +45,7 @@ from jenga_core.experiments.figures import AnalysisFigures, analysis_figures
 from jenga_core.experiments.monitor import Monitor, QuietMonitor, check_stop
 from jenga_core.experiments.play import PLAY_SEED, controller_for, mean_ci95, run_model_folder
 from jenga_core.experiments.train import MODEL_ARTIFACTS
+from jenga_core.files import atomic_path
 from jenga_core.game.exploration import ExplorationConfig, explore_tower, tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import OracleController
@@ -54,7 +55,6 @@ from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import ExtractionEnd
 from jenga_core.store.cancelled import RunCancelled
-from jenga_core.store.files import atomic_path
 from jenga_core.store.recording import GameRecorder, StoreRecorder
 from jenga_core.store.schema import RunKind, RunStatus, SessionKind, StepKind
 from jenga_core.store.store import RunInfo, StoreError, TrialStore

@@ -18,10 +18,10 @@ from matplotlib.ticker import MaxNLocator
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.concepts.plot import CONCEPT_COLOURS
+from jenga_core.files import atomic_path
 from jenga_core.inference.belief import ConceptInference, PushBuffer
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.records import StateIndex
-from jenga_core.store.files import atomic_path
 
 
 def belief_trace(engine: ConceptInference, buffer: PushBuffer) -> np.ndarray:

@@ -21,9 +21,9 @@ import numpy as np
 from jenga_core.concepts.clustering import ConceptConfig, ConceptSet
 from jenga_core.concepts.concept import Concept
 from jenga_core.concepts.consistency import ConsistencyReport, learn_concepts
+from jenga_core.files import staged_folder, write_text
 from jenga_core.models.bnn import BayesianNN, BNNConfig
 from jenga_core.models.transitions import TransitionSet
-from jenga_core.store.files import staged_folder, write_text
 
 FORMAT_VERSION = 1
 CONCEPTS_FILE = "concepts.json"

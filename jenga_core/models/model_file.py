@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from jenga_core.files import atomic_path
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
-from jenga_core.store.files import atomic_path
 
 
 def write_model_file(

@@ -21,10 +21,10 @@ import numpy as np
 
 from jenga_core.concepts.concept import Concept
 from jenga_core.concepts.plot import CONCEPT_COLOURS
+from jenga_core.files import atomic_path
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import StateIndex
-from jenga_core.store.files import atomic_path
 
 MOVING: tuple[Concept, ...] = (Concept.EASY_MOVE, Concept.HARD_MOVE)
 """The concepts of a block that moves."""

@@ -32,6 +32,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from jenga_core.concepts.concept import N_CONCEPTS, Concept
+from jenga_core.files import atomic_path
 from jenga_core.game.movability import ProbeConfig, example_pushes
 from jenga_core.inference.belief import InferenceConfig, PushBuffer
 from jenga_core.inference.exact import ExactInference
@@ -50,7 +51,6 @@ from jenga_core.robot.perceived import (
 )
 from jenga_core.sim.blocks import BlockId, Position, TowerSpec
 from jenga_core.sim.tower import TowerSim
-from jenga_core.store.files import atomic_path
 
 UNINFORMATIVE = 1e3
 """Observation std (SI units: metres, newtons, radians) of a channel left out of the evidence."""

@@ -30,6 +30,7 @@ from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_co
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
+from jenga_core.files import DiskUnavailable
 from jenga_core.primitives.records import (
     ACTION_DIM,
     ACTION_FIELDS,
@@ -64,7 +65,7 @@ class StoreError(ValueError):
     """Bad input to the store: nothing was written."""
 
 
-class StoreUnavailable(StoreError):  # noqa: N818 - reads as the state of the store
+class StoreUnavailable(DiskUnavailable, StoreError):  # noqa: N818 - reads as the state of the store
     """The database refuses writes (its disk is full, or it is read-only): the write that met
     it left nothing behind (its transaction rolled back); what was committed before stands."""
 

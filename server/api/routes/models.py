@@ -22,9 +22,9 @@ from fastapi import APIRouter, HTTPException, Request, Response
 from fastapi.concurrency import run_in_threadpool
 
 from jenga_core.experiments.train import MODEL_ARTIFACTS
+from jenga_core.files import refused
 from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
-from jenga_core.store.files import refused
 from jenga_core.store.store import StoreUnavailable, TrialStore
 from server.api.location import located, set_location
 from server.deps import SettingsDep, StoreDep

@@ -19,11 +19,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from jenga_core.bench.store import synthetic_push
+from jenga_core.files import atomic_path, write_text
 from jenga_core.models.hma import HMAModel
 from jenga_core.models.model_file import write_model_file
 from jenga_core.sim.tower import TowerSpec
 from jenga_core.store import schema as db
-from jenga_core.store.files import atomic_path, write_text
 from jenga_core.store.store import StoreUnavailable, TrialStore
 from server.app import create_app
 from server.settings import Settings

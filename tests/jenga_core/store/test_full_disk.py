@@ -79,7 +79,7 @@ def test_model_files_folders_and_figures_on_a_full_disk_are_refused_whole(tmp_pa
     for what in ("model_file", "model_folder", "figure", "overwrite"):
         assert seen[what] is not None, f"{what}: the write went through on a full disk"
         kind, message = seen[what]
-        assert kind == "StoreUnavailable" and "No space left on device" in message, (what, message)
+        assert kind == "DiskUnavailable" and "No space left on device" in message, (what, message)
         assert "staging" not in message and message.count("cannot be written") == 1, message
     assert seen["left"] == ["notes.txt"], f"half-written files left behind: {seen['left']}"
     assert seen["old_text"] == "old"  # a refused overwrite keeps the old file

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from jenga_core.store.files import atomic_path, refused, staged_folder, write_text
-from jenga_core.store.store import StoreUnavailable
+from jenga_core.files import DiskUnavailable, atomic_path, refused, staged_folder, write_text
 
 
 def _listing(folder: Path) -> list[str]:
@@ -30,7 +29,7 @@ def test_a_write_that_fails_leaves_the_old_file_and_no_temporary(tmp_path: Path)
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS, errno.EDQUOT])
 def test_a_refusing_disk_is_a_store_unavailable_naming_the_file(tmp_path: Path, code: int) -> None:
     path = tmp_path / "fig.png"
-    expected = pytest.raises(StoreUnavailable, match=r"fig\.png cannot be written .*free disk space")
+    expected = pytest.raises(DiskUnavailable, match=r"fig\.png cannot be written .*free disk space")
     with expected as caught, atomic_path(path) as tmp:
         tmp.write_bytes(b"\x89PNG")
         raise OSError(code, "refused")

@@ -6,8 +6,10 @@ file under the real name: the destination holds the old file or the whole new on
 files that belong together (a model) is written to a staging folder and moved in only once every
 file is whole (:func:`staged_folder`). A write the
 disk refuses (no space left, over quota, read-only, file too large) removes the temporary file
-and comes out as :class:`~jenga_core.store.store.StoreUnavailable`, the database's own error for
-the same fault, with what to do; any other error passes through unchanged, also leaving nothing.
+and comes out as :class:`DiskUnavailable` with what to do (the database's own error for the same
+fault, ``StoreUnavailable``, is one too); any other error passes through unchanged, also leaving
+nothing. The module sits below every other (the science writes its figures and models through it
+without the database package).
 """
 
 from __future__ import annotations
@@ -21,7 +23,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from jenga_core.store.store import StoreUnavailable
+
+class DiskUnavailable(Exception):  # noqa: N818 - reads as the state of the disk
+    """The disk refuses writes (full, over quota, read-only): what met it left nothing behind."""
+
 
 REFUSALS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})
 """The errno values of a disk that refuses a write (rather than a bad path or a bug)."""
@@ -50,8 +55,8 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-def _unavailable(path: Path, cause: OSError) -> StoreUnavailable:
-    return StoreUnavailable(
+def _unavailable(path: Path, cause: OSError) -> DiskUnavailable:
+    return DiskUnavailable(
         f"{path} cannot be written ({cause.strerror}): free disk space in the data directory or make it"
         " writable; nothing of this file was kept"
     )
@@ -63,7 +68,7 @@ def atomic_path(path: Path) -> Iterator[Path]:
 
     On leaving the block without an error the file is flushed to disk and renamed onto ``path``
     (its folder is created first). On an error it is removed, and ``path`` is as it was. Raises
-    :class:`~jenga_core.store.store.StoreUnavailable` when the disk refuses the write.
+    :class:`DiskUnavailable` when the disk refuses the write.
     """
     path = Path(path)
     tmp = _temporary(path)
@@ -86,7 +91,7 @@ def staged_folder(folder: Path) -> Iterator[Path]:
     On leaving the block without an error every file is flushed and moved into ``folder``
     (created), one rename each, replacing files of the same names; on an error the staging folder
     is removed and ``folder`` is as it was. Only plain files at the staging folder's top level
-    are moved. Raises :class:`~jenga_core.store.store.StoreUnavailable` when the disk refuses.
+    are moved. Raises :class:`DiskUnavailable` when the disk refuses.
     """
     folder = Path(folder)
     staging: Path | None = None
