@@ -24,14 +24,12 @@ class PhysicsConfig:
     """(dmin, dmax, width, midpoint, power): impedance rises from dmin to dmax over ``width``
     metres of penetration. dmax near 1 is what keeps penetration far below the height spread."""
     impratio: float = 3.0
-    """Friction-to-normal impedance ratio of the elliptic cones. Measured over 20 towers
-    (``jenga tower stats``): 10 gave 49.1% movable and 0.06 mm largest drift; 3 gives 48.7%
-    and 0.06 mm at 1.6x the samples per second (Newton needs fewer iterations); 1 gave 49.0%
-    but a tower drifting 0.31 mm in 10 s (0.21 mm with 30 noslip iterations)."""
+    """Friction-to-normal impedance ratio of the elliptic cones: high enough that a standing tower
+    does not drift, low enough that Newton converges in few iterations (how 3 was chosen:
+    jenga_core/DECISIONS.md, "Tower physics settings")."""
     noslip_iterations: int = 10
     """Noslip post-processing of friction while the tower stands alone: without it, soft
-    friction lets a standing tower creep by up to 0.7 mm in 10 s; 5 iterations at a 1e-6
-    tolerance still left one tower in 20 creeping 0.33 mm (a block on a 0.2 mm slope)."""
+    friction lets a standing tower creep over seconds (DECISIONS.md, "Tower physics settings")."""
     noslip_tolerance: float = 1e-10
     motion_noslip_iterations: int = 0
     """Noslip iterations while the tower is acted on or settling (pushes, grasps, the settle
