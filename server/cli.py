@@ -21,7 +21,7 @@ from server.settings import get_settings
 from server.version import code_version
 
 if TYPE_CHECKING:
-    from server.soak import SoakReading
+    from server.ops.soak import SoakReading
 
 
 def _prepare_gl() -> None:
@@ -442,7 +442,7 @@ def cmd_bench_store(args: argparse.Namespace) -> int:
 def cmd_bench_server(args: argparse.Namespace) -> int:
     _prepare_gl()
 
-    from server.bench import bench_server
+    from server.ops.bench import bench_server
 
     with scratch_dir("jenga-bench-server-") as tmp:
         result = bench_server(Path(tmp), runs=args.runs, window_s=args.window)
@@ -476,7 +476,7 @@ def cmd_bench_server(args: argparse.Namespace) -> int:
 def cmd_bench_streams(args: argparse.Namespace) -> int:
     _prepare_gl()
 
-    from server.bench import bench_streams
+    from server.ops.bench import bench_streams
 
     with scratch_dir("jenga-bench-streams-") as tmp:
         result = bench_streams(Path(tmp), clients=args.clients, window_s=args.window)
@@ -547,8 +547,8 @@ def _soak_progress(reading: SoakReading) -> None:
 def cmd_soak(args: argparse.Namespace) -> int:
     _prepare_gl()
 
-    from server.memory import allocator
-    from server.soak import soak
+    from server.ops.memory import allocator
+    from server.ops.soak import soak
 
     print(
         f"jenga soak: {args.sessions} sessions exploring, {args.clients} clients, {args.minutes:g} min,"

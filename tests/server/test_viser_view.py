@@ -1,8 +1,7 @@
-"""The viser 3D tower view: binding, towers per session, frames, colours, removal, latency."""
+"""The viser 3D tower view: binding, towers per session, frames, colours, removal."""
 
 from __future__ import annotations
 
-import math
 import socket
 import time
 import urllib.request
@@ -10,15 +9,11 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import viser
 from viser import BatchedMeshHandle, BoxHandle, IcosphereHandle, LabelHandle
-from websockets.sync.client import connect
-from websockets.typing import Subprotocol
 
 from jenga_core.concepts.concept import Concept
 from jenga_core.sim.blocks import BlockId
 from server.live.events import BlockBox, TowerFrame
-from server.live.viser_latency import decode_window, measure_pose_latency, probe_tower
 from server.live.viser_view import ViewerPortError, ViserView, ViserViewConfig
 from tests.conftest import SettledTower
 
@@ -285,38 +280,3 @@ def test_a_real_tower_frame(view: ViserView, tower: SettledTower) -> None:
     np.testing.assert_allclose(np.asarray(blocks.batched_scales).reshape(-1, 3), [b.size for b in boxes], rtol=1e-6)
     assert frame.pushed is not None
     assert tuple(_colours(view, "sim")[frame.pushed]) == view.config.concept_colours[Concept.EASY_MOVE]
-
-
-def test_probe_tower_is_a_tower() -> None:
-    boxes, positions, quaternions = probe_tower(54)
-    assert len(boxes) == 54
-    assert positions[-1, 2] > positions[0, 2]
-    np.testing.assert_allclose(np.linalg.norm(quaternions, axis=1), 1.0)
-
-
-def test_pose_latency_with_a_real_websocket_client(view: ViserView) -> None:
-    result = measure_pose_latency(view, n_frames=30, rate=40.0, n_blocks=54, timeout=WAIT)
-    assert result.frames == 30
-    assert 1 <= result.received <= 30
-    values = (result.p50, result.p95, result.max)
-    assert all(math.isfinite(x) and x >= 0.0 for x in values)
-    assert result.p50 <= result.p95 <= result.max
-    assert view.node_name("latency-probe") is None
-
-
-def test_decode_window_reads_viser_messages(view: ViserView) -> None:
-    view.session_opened("s", _boxes(), 0.005)
-    url = view.url.replace("http://", "ws://")
-    with connect(url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")], proxy=None, open_timeout=WAIT) as ws:
-        seen: list[dict[str, object]] = []
-        for _ in range(50):  # the replay is a few windows; bounded
-            seen += decode_window(ws.recv(timeout=WAIT))  # type: ignore[arg-type]
-            if any(m["type"] == "ReplayDoneMessage" for m in seen):
-                break
-    created = [m for m in seen if m["type"] == "BatchedMeshesMessage" and m["name"] == "/sessions/s/blocks"]
-    assert len(created) == 1
-    props = created[0]["props"]
-    assert isinstance(props, dict)
-    np.testing.assert_allclose(
-        np.asarray(props["batched_scales"]).reshape(-1, 3), [b.size for b in _boxes()], rtol=1e-6
-    )

@@ -1,4 +1,4 @@
-"""server/memory.py: what a thread freed goes back to the system when the lab asks."""
+"""server/ops/memory.py: what a thread freed goes back to the system when the lab asks."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from server.memory import _malloc_trim, allocator, release_freed_memory
+from server.ops.memory import _malloc_trim, allocator, release_freed_memory
 
 
 def _rss_mb() -> float:
@@ -42,11 +42,11 @@ def test_freed_pages_of_a_thread_arena_go_back_to_the_system() -> None:
 
 
 _JEMALLOC = sorted(Path("/usr/lib").glob("*-linux-gnu/libjemalloc.so.2"))
-_MAKEFILE = Path(__file__).resolve().parents[2] / "Makefile"
+_MAKEFILE = Path(__file__).resolve().parents[3] / "Makefile"
 _FRAGMENT_UNDER = """
 import json, threading
-from server.memory import allocator
-from tests.server.test_memory import _fragment, _rss_mb
+from server.ops.memory import allocator
+from tests.server.ops.test_memory import _fragment, _rss_mb
 keep = []
 t = threading.Thread(target=_fragment, args=(keep,))
 t.start()

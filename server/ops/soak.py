@@ -26,7 +26,7 @@ from fastapi import FastAPI
 
 from server.app import create_app
 from server.jobs import Job
-from server.memory import allocator
+from server.ops.memory import allocator
 from server.serving import serving
 from server.settings import Settings
 
@@ -61,7 +61,7 @@ class SoakResult:
     error_examples: list[str]
     samples_lost: int
     allocator: str = "unknown"
-    """The C allocator of the lab's process (:func:`server.memory.allocator`)."""
+    """The C allocator of the lab's process (:func:`server.ops.memory.allocator`)."""
     rss_mb: list[float] = field(default_factory=list)
     """Resident memory of this process (server and clients), sampled evenly over the soak, and
     once more after its jobs were cancelled."""

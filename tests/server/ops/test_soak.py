@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from server.soak import SoakReading, SoakResult, soak
+from server.ops.soak import SoakReading, SoakResult, soak
 
 
 def test_a_short_soak_loses_nothing_and_samples_the_memory(tmp_path: Path) -> None:
