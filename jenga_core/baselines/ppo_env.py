@@ -38,7 +38,14 @@ from jenga_core.game.play import extract_succeeded
 from jenga_core.game.termination import Termination, TerminationConfig, check
 from jenga_core.primitives.extract import ExtractConfig, TopLayout, extract_place
 from jenga_core.primitives.push import CONTACT_MARGIN, PushConfig, SteppedPush
-from jenga_core.primitives.records import STATE_DIM, ExtractionRecord, PushEnd, PushRecord, StateIndex
+from jenga_core.primitives.records import (
+    RETRACT_THRESHOLD,
+    STATE_DIM,
+    ExtractionRecord,
+    PushEnd,
+    PushRecord,
+    StateIndex,
+)
 from jenga_core.sim.blocks import BlockId, TowerConfig, TowerSpec
 from jenga_core.sim.physics import PhysicsConfig
 from jenga_core.sim.tower import FingerConfig, TowerSim
@@ -121,8 +128,8 @@ class JengaPushEnvConfig:
     def __post_init__(self) -> None:
         if self.max_steps < 1:
             raise ValueError(f"JengaPushEnvConfig.max_steps must be >= 1, got {self.max_steps}")
-        if not self.retract_low < 0.5:
-            raise ValueError(f"JengaPushEnvConfig.retract_low must be < 0.5, got {self.retract_low}")
+        if not self.retract_low < RETRACT_THRESHOLD:
+            raise ValueError(f"JengaPushEnvConfig.retract_low must be < {RETRACT_THRESHOLD}, got {self.retract_low}")
         if contact_range(self) <= 0:
             raise ValueError("the narrowest block leaves no contact range for the fingertip")
 

@@ -19,8 +19,11 @@ from jenga_core.control.hma import HMAConfig, HMAController
 from jenga_core.inference.belief import Belief, ConceptInference, PushBuffer
 from jenga_core.models.protocol import DynamicsModel
 from jenga_core.primitives.push import PushObservation
-from jenga_core.primitives.records import STATE_DIM, StateIndex
+from jenga_core.primitives.records import RETRACT_THRESHOLD, STATE_DIM, ActionIndex, StateIndex
 from jenga_core.sim.blocks import BlockId, Position
+
+NO_BLOCK_STEPS = 4
+"""Steps at the start of each synthetic push whose states the model samples as "no block", a count."""
 
 
 class _TimedInference:
@@ -93,10 +96,10 @@ def bench_control(
             action = controller.act(obs)
             act_seconds += time.perf_counter() - t0
             decisions += 1
-            if action[2] >= 0.5:
+            if action[ActionIndex.V] >= RETRACT_THRESHOLD:
                 break
             rolled.append(len(controller.plans[-1].concepts))
-            concept = Concept.NO_BLOCK if step < 4 else Concept.EASY_MOVE
+            concept = Concept.NO_BLOCK if step < NO_BLOCK_STEPS else Concept.EASY_MOVE
             s = model.sample(s[None], action[None], np.array([int(concept)]), rng)[0, 0]
     inference_seconds = engine.seconds
     return ControlBench(

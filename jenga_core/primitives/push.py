@@ -18,7 +18,15 @@ from typing import Protocol
 import numpy as np
 
 from jenga_core.primitives.extract import protrusion
-from jenga_core.primitives.records import ACTION_DIM, PushEnd, PushRecord, Sample, StateIndex
+from jenga_core.primitives.records import (
+    ACTION_DIM,
+    RETRACT_THRESHOLD,
+    ActionIndex,
+    PushEnd,
+    PushRecord,
+    Sample,
+    StateIndex,
+)
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import TowerSim
 
@@ -315,7 +323,7 @@ class SteppedPush:
         if self.end is not None or self._closed:
             raise RuntimeError(f"the push of {self.block} has ended ({self.end}); begin a new one")
         action = _as_action(action, "step given")
-        if action[2] >= 0.5:
+        if action[ActionIndex.V] >= RETRACT_THRESHOLD:
             self.end = PushEnd.RETRACT
             return self.end
         sim, cfg = self.sim, self.config

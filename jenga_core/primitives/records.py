@@ -26,6 +26,8 @@ STATE_FIELDS: tuple[str, ...] = ("q_x", "q_y", "q_z", "q_theta", "f_x", "f_y", "
 ACTION_FIELDS: tuple[str, ...] = ("phi", "w", "v")
 STATE_DIM = len(STATE_FIELDS)
 ACTION_DIM = len(ACTION_FIELDS)
+BATCH_NDIM = 2
+"""Axes of a batch of vectors, one a row, such as states (n, :data:`STATE_DIM`): a count."""
 
 
 class StateIndex(enum.IntEnum):
@@ -57,6 +59,10 @@ class ActionIndex(enum.IntEnum):
     PHI = 0
     W = 1
     V = 2
+
+
+RETRACT_THRESHOLD = 0.5
+"""Retract flag ``v`` (``action[ActionIndex.V]``, dimensionless) at or above which an action retracts."""
 
 
 class PushEnd(enum.StrEnum):

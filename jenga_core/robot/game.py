@@ -104,10 +104,12 @@ from jenga_core.primitives.push import (
 )
 from jenga_core.primitives.records import (
     ACTION_DIM,
+    RETRACT_THRESHOLD,
     STATE_DIM,
     STATE_F,
     STATE_J,
     STATE_Q,
+    ActionIndex,
     ExtractionEnd,
     ExtractionRecord,
     PushEnd,
@@ -143,6 +145,9 @@ from jenga_core.robot.transfer import (
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.sensing import NoiseConfig
 from jenga_core.sim.settle import SettleConfig
+
+MAX_HANDOVER_MARGIN = 0.01
+"""Largest :attr:`RobotGameConfig.handover_margin` a game accepts, metres."""
 
 FrameHook = Callable[[RobotObservation, BlockEstimator], None]
 """Told every camera observation of a push and the estimator that has just seen it (a live
@@ -249,8 +254,10 @@ class RobotGameConfig:
     (its readings taken as the force itself)."""
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.handover_margin) and 0.0 <= self.handover_margin <= 0.01):
-            raise ValueError(f"RobotGameConfig.handover_margin must be 0 to 0.01 m, got {self.handover_margin}")
+        if not (np.isfinite(self.handover_margin) and 0.0 <= self.handover_margin <= MAX_HANDOVER_MARGIN):
+            raise ValueError(
+                f"RobotGameConfig.handover_margin must be 0 to {MAX_HANDOVER_MARGIN} m, got {self.handover_margin}"
+            )
         if self.motions_per_sample < 1:
             raise ValueError(f"RobotGameConfig.motions_per_sample must be >= 1, got {self.motions_per_sample}")
         cutoff = self.force_filter_cutoff
@@ -453,7 +460,7 @@ class _PushRun:
             action = _action(self.policy.act(obs))
             if self.tap is not None:
                 self.tap(obs, action)
-            if action[2] >= 0.5:
+            if action[ActionIndex.V] >= RETRACT_THRESHOLD:
                 return PushEnd.RETRACT
             phi = float(np.clip(action[0], -cfg.max_heading, cfg.max_heading))
             action = np.array([phi, float(np.clip(action[1], self.lo, self.hi)), 0.0])
