@@ -17,6 +17,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+MAX_HUE = 180
+"""Top of OpenCV's 8-bit hue scale (degrees halved: 180 is a full turn)."""
+_OUTSIDE = 2
+"""Label the hole filling floods the patch's outside with (the mask itself is 0 and 1)."""
+
 
 @dataclass(frozen=True)
 class ClassicalConfig:
@@ -34,8 +39,8 @@ class ClassicalConfig:
     marker_erode: int = 0
 
     def __post_init__(self) -> None:
-        if not 0 <= self.hue[0] <= self.hue[1] <= 180:
-            raise ValueError(f"hue must be a range in [0, 180], got {self.hue}")
+        if not 0 <= self.hue[0] <= self.hue[1] <= MAX_HUE:
+            raise ValueError(f"hue must be a range in [0, {MAX_HUE}], got {self.hue}")
         if self.edge_threshold <= 0 or self.min_area < 1 or self.blur < 1 or self.blur % 2 == 0:
             raise ValueError("edge_threshold > 0, min_area >= 1 and an odd blur >= 1 are required")
 
@@ -63,8 +68,8 @@ class ClassicalSegmenter:
         # Fill holes: what the outside cannot reach from the border is tower.
         outside = np.pad(1 - mask, 1, constant_values=1)
         flood = np.zeros((outside.shape[0] + 2, outside.shape[1] + 2), np.uint8)
-        cv2.floodFill(outside, flood, (0, 0), 2)
-        return (outside[1:-1, 1:-1] != 2) | mask.astype(bool)
+        cv2.floodFill(outside, flood, (0, 0), _OUTSIDE)
+        return (outside[1:-1, 1:-1] != _OUTSIDE) | mask.astype(bool)
 
     def segment(self, patch: np.ndarray) -> np.ndarray:
         """Instance labels (h, w) int32 of a patch (h, w, 3) uint8 RGB: 0 background, 1..n faces."""

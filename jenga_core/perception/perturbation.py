@@ -79,6 +79,7 @@ import numpy as np
 from jenga_core.perception.camera import Camera
 from jenga_core.perception.layout import Slot, cuboid_corners, nominal_slots, tower_height
 from jenga_core.sim.blocks import BlockId, TowerSpec
+from jenga_core.sim.images import RGB_CHANNELS, RGB_NDIM
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
 
 
@@ -261,7 +262,7 @@ def top_slot_pose(
 def _gray(image: np.ndarray, camera: Camera) -> np.ndarray:
     """A camera frame as (H, W) float32 grey levels; a clear ValueError on the wrong shape."""
     img = np.asarray(image)
-    if img.ndim == 3 and img.shape[2] == 3:
+    if img.ndim == RGB_NDIM and img.shape[2] == RGB_CHANNELS:
         shape_ok = img.shape[:2] == (camera.height, camera.width)
     else:
         shape_ok = img.shape == (camera.height, camera.width)
@@ -272,7 +273,7 @@ def _gray(image: np.ndarray, camera: Camera) -> np.ndarray:
         )
     if img.dtype != np.uint8:
         raise ValueError(f"a frame must be uint8, got {img.dtype}")
-    if img.ndim == 3:
+    if img.ndim == RGB_NDIM:
         return np.asarray(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), dtype=np.float32)
     return img.astype(np.float32)
 

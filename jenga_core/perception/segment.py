@@ -14,6 +14,9 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+RECALL_IOU = 0.5
+"""IoU (a fraction) at or above which a matched true instance counts as recalled."""
+
 
 class Segmenter(Protocol):
     """Segments the blocks of a patch of the tower."""
@@ -52,7 +55,7 @@ class SegmentationScore:
 
     ``mean_iou``: mean over true instances of the IoU with the predicted instance matched to it (0
     when none is); ``matched_iou``: mean IoU over matched pairs only; ``recall``: share of true
-    instances matched with IoU >= 0.5; ``n_truth`` / ``n_pred``: instance counts (true instances
+    instances matched with IoU >= :data:`RECALL_IOU`; ``n_truth`` / ``n_pred``: instance counts (true instances
     smaller than ``min_area`` pixels are left out).
     """
 
@@ -90,7 +93,7 @@ def score_segmentation(pred: np.ndarray, truth: np.ndarray, min_area: int = 0) -
     return SegmentationScore(
         mean_iou=float(ious.sum() / n_truth) if n_truth else float("nan"),
         matched_iou=float(ious.mean()) if len(ious) else float("nan"),
-        recall=float(np.sum(ious >= 0.5) / n_truth) if n_truth else float("nan"),
+        recall=float(np.sum(ious >= RECALL_IOU) / n_truth) if n_truth else float("nan"),
         n_truth=n_truth,
         n_pred=n_pred,
     )

@@ -27,11 +27,16 @@ import torch
 from torch import nn
 
 from jenga_core.models.model_file import read_model_file, write_model_file
+from jenga_core.sim.images import RGB_CHANNELS, RGB_NDIM
 
 BACKGROUND, INTERIOR, SEAM = 0, 1, 2
 N_CLASSES = 3
 SEGNET_KIND = "segnet"
 SEGNET_FORMAT_VERSION = 1
+_MIN_LEVELS = 2
+"""Fewest resolution levels of the U-Net (full resolution and one halving), a count."""
+_PATCH_BATCH_NDIM = RGB_NDIM + 1
+"""Axes of a batch of patches (b, h, w, channels), a count."""
 
 
 @dataclass(frozen=True)
@@ -44,7 +49,7 @@ class SegNetConfig:
     seam: int = 1
 
     def __post_init__(self) -> None:
-        if len(self.channels) < 2 or min(self.channels) < 1:
+        if len(self.channels) < _MIN_LEVELS or min(self.channels) < 1:
             raise ValueError(f"channels needs at least two positive levels, got {self.channels}")
         if self.seam < 1:
             raise ValueError(f"seam must be at least one pixel, got {self.seam}")
@@ -120,9 +125,9 @@ class SegNet(nn.Module):
 def patch_tensor(patches: np.ndarray) -> torch.Tensor:
     """Patches (b, h, w, 3) or (h, w, 3) uint8 RGB -> float32 (b, 3, h, w) in [0, 1]."""
     arr = np.asarray(patches)
-    if arr.ndim == 3:
+    if arr.ndim == RGB_NDIM:
         arr = arr[None]
-    if arr.ndim != 4 or arr.shape[-1] != 3:
+    if arr.ndim != _PATCH_BATCH_NDIM or arr.shape[-1] != RGB_CHANNELS:
         raise ValueError(f"patches must be (b, h, w, 3) or (h, w, 3) RGB, got shape {arr.shape}")
     return torch.from_numpy(np.ascontiguousarray(arr.transpose(0, 3, 1, 2))).float().div_(255.0)
 
@@ -212,7 +217,7 @@ class SegNetSegmenter:
         """Class probabilities (3, h, w) float32 of a patch (h, w, 3) uint8 RGB, sides multiples of
         :attr:`SegNetConfig.multiple`."""
         m = self.net.config.multiple
-        if patch.ndim != 3 or patch.shape[0] % m or patch.shape[1] % m:
+        if patch.ndim != RGB_NDIM or patch.shape[0] % m or patch.shape[1] % m:
             raise ValueError(f"patch must be (h, w, 3) with h, w multiples of {m}, got {patch.shape}")
         with torch.inference_mode():
             logits = self.net(patch_tensor(patch).contiguous(memory_format=torch.channels_last))

@@ -26,6 +26,7 @@ import numpy as np
 
 from jenga_core.primitives.records import ExtractionRecord
 from jenga_core.sim.blocks import BlockId, TowerSpec
+from jenga_core.sim.images import RGB_CHANNELS, RGB_NDIM
 
 if TYPE_CHECKING:  # the interface stays importable without MuJoCo (camera.py imports it)
     from jenga_core.perception.camera import Camera
@@ -132,7 +133,7 @@ class RobotObservation:
     def __post_init__(self) -> None:
         if self.image is not None:
             image = np.asarray(self.image)
-            if image.ndim != 3 or image.shape[2] != 3 or image.shape[0] == 0 or image.shape[1] == 0:
+            if image.ndim != RGB_NDIM or image.shape[2] != RGB_CHANNELS or image.shape[0] == 0 or image.shape[1] == 0:
                 raise ValueError(f"image must have shape (height, width, 3), got {image.shape}")
             if image.dtype != np.uint8:
                 raise ValueError(f"image must be uint8 RGB, got {image.dtype}")
