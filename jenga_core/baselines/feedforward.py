@@ -44,7 +44,7 @@ from torch import nn
 from jenga_core.models.model_file import read_model_file, write_model_file
 from jenga_core.models.protocol import StatePrediction
 from jenga_core.models.transitions import TransitionSet
-from jenga_core.primitives.records import ACTION_DIM, STATE_DIM
+from jenga_core.primitives.records import ACTION_DIM, BATCH_NDIM, STATE_DIM
 
 FORMAT_VERSION = 1
 """Version of the file :meth:`FeedForwardNet.save` writes."""
@@ -60,6 +60,8 @@ _MIN_RESIDUAL = 1e-6
 """Floor of the predictive std in standardised output units (a perfectly fitted output)."""
 _MIN_VALIDATION_ROWS = 10
 """Fewer rows than this are not split: the net trains on all and the std is the training residual."""
+_MIN_VALIDATION_PUSHES = 10
+"""With fewer pushes than this, the validation rows are drawn one by one, not as whole pushes."""
 
 
 @dataclass(frozen=True)
@@ -324,7 +326,7 @@ def _array_name(state_key: str) -> str:
 def _check_inputs(states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     states = np.asarray(states, dtype=float)
     actions = np.asarray(actions, dtype=float)
-    if states.ndim != 2 or states.shape[1] != STATE_DIM:
+    if states.ndim != BATCH_NDIM or states.shape[1] != STATE_DIM:
         raise ValueError(f"states must have shape (n, {STATE_DIM}), got {states.shape}")
     n = states.shape[0]
     if actions.shape != (n, ACTION_DIM):
@@ -355,7 +357,7 @@ def _split(push: np.ndarray, fraction: float, generator: torch.Generator) -> tup
     if n < _MIN_VALIDATION_ROWS:
         return np.arange(n), np.zeros(0, dtype=np.int64)
     pushes = np.unique(push)
-    if len(pushes) >= 10:
+    if len(pushes) >= _MIN_VALIDATION_PUSHES:
         order = torch.randperm(len(pushes), generator=generator).numpy()
         held_pushes = pushes[order[: max(1, round(fraction * len(pushes)))]]
         mask = np.isin(push, held_pushes)

@@ -51,7 +51,7 @@ from sklearn.model_selection import KFold
 from jenga_core.models.model_file import read_model_file, write_model_file
 from jenga_core.models.protocol import StatePrediction
 from jenga_core.models.transitions import TransitionSet
-from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import ACTION_DIM, BATCH_NDIM, STATE_DIM, STATE_FIELDS
 
 FORMAT_VERSION = 1
 """Version of the file :meth:`MixtureOfRegressions.save` writes."""
@@ -64,6 +64,8 @@ _DESIGN_DIM = INPUT_DIM + 1
 _MIN_SCALE = 1e-9
 """An input column with a smaller standard deviation (the retract flag v, always 0) is only
 centred; an output whose change never varies gets this scale and a single component."""
+_MIN_FOLDS = 2
+"""Fewest folds of the cross-validation that picks the components (one to fit, one held out)."""
 
 
 @dataclass(frozen=True)
@@ -110,8 +112,8 @@ class MixtureConfig:
     def __post_init__(self) -> None:
         if not self.components or min(self.components) < 1:
             raise ValueError(f"MixtureConfig.components must be positive counts, got {self.components}")
-        if self.folds < 2:
-            raise ValueError(f"MixtureConfig.folds must be >= 2, got {self.folds}")
+        if self.folds < _MIN_FOLDS:
+            raise ValueError(f"MixtureConfig.folds must be >= {_MIN_FOLDS}, got {self.folds}")
         if self.restarts < 1 or self.max_iterations < 1 or self.gate_steps < 1:
             raise ValueError("MixtureConfig.restarts, max_iterations and gate_steps must be >= 1")
         if self.patience < 0:
@@ -378,7 +380,7 @@ def _pruned(pi: np.ndarray, min_weight: float) -> np.ndarray:
 def _check_inputs(states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     states = np.asarray(states, dtype=float)
     actions = np.asarray(actions, dtype=float)
-    if states.ndim != 2 or states.shape[1] != STATE_DIM:
+    if states.ndim != BATCH_NDIM or states.shape[1] != STATE_DIM:
         raise ValueError(f"states must have shape (n, {STATE_DIM}), got {states.shape}")
     n = states.shape[0]
     if actions.shape != (n, ACTION_DIM):

@@ -52,6 +52,8 @@ OBSERVATION_SCALE: tuple[float, ...] = (0.01, 0.001, 0.1, 0.1, 1.0, 1.0, 0.001, 
 """What one network input unit is for each state field (``records.STATE_FIELDS``): q_x in
 centimetres, q_y in millimetres, q_z in decimetres, q_theta in 0.1 rad, forces in newtons,
 p in millimetres, J_x in centimetres, J_y in millimetres."""
+MIN_PPO_SAMPLES = 2
+"""Fewest samples in a rollout and in a minibatch: SB3's PPO normalises advantages over them, a count."""
 
 
 @dataclass(frozen=True)
@@ -80,12 +82,12 @@ class PPOConfig:
     """Seed of training when :func:`train_ppo` is given none."""
 
     def __post_init__(self) -> None:
-        if self.n_steps < 2:
-            raise ValueError(f"PPOConfig.n_steps must be >= 2, got {self.n_steps}")
+        if self.n_steps < MIN_PPO_SAMPLES:
+            raise ValueError(f"PPOConfig.n_steps must be >= {MIN_PPO_SAMPLES}, got {self.n_steps}")
         if self.n_envs < 1 or self.n_steps % self.n_envs:
             raise ValueError(f"PPOConfig.n_envs must be >= 1 and divide n_steps {self.n_steps}, got {self.n_envs}")
-        if self.batch_size < 2:
-            raise ValueError(f"PPOConfig.batch_size must be >= 2, got {self.batch_size}")
+        if self.batch_size < MIN_PPO_SAMPLES:
+            raise ValueError(f"PPOConfig.batch_size must be >= {MIN_PPO_SAMPLES}, got {self.batch_size}")
         if len(self.observation_scale) != STATE_DIM or min(self.observation_scale) <= 0:
             raise ValueError(f"PPOConfig.observation_scale needs {STATE_DIM} positive scales")
         if not self.net_arch or min(self.net_arch) < 1:
@@ -146,8 +148,8 @@ def learn_ppo(
     a budget under ``n_steps`` makes one update on ``samples`` steps (rounded up to a multiple
     of ``n_envs``). The environments are closed at the end.
     """
-    if samples < 2:
-        raise ValueError(f"PPO needs at least 2 samples, got {samples}")
+    if samples < MIN_PPO_SAMPLES:
+        raise ValueError(f"PPO needs at least {MIN_PPO_SAMPLES} samples, got {samples}")
     n_envs = config.n_envs
     n_steps = -(-min(config.n_steps, samples) // n_envs)
     env = DummyVecEnv([make_env] * n_envs)

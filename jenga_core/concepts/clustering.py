@@ -28,8 +28,13 @@ from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.concepts.features import FEATURE_DIM, FEATURE_FIELDS, FeatureScale
 from jenga_core.concepts.naming import NamingConfig, name_cluster
 from jenga_core.files import write_text
+from jenga_core.primitives.records import BATCH_NDIM
 
 FORMAT_VERSION = 1
+MIN_CONCEPT_SAMPLES = 2
+"""Fewest samples concepts are learnt from (scikit-learn's mixture fits no fewer), a count."""
+USED_WEIGHT = 1e-3
+"""Posterior weight (a fraction) from which a mixture component counts as used (``n_components_used``)."""
 
 
 @dataclass(frozen=True)
@@ -55,8 +60,8 @@ class ConceptConfig:
     naming: NamingConfig = field(default_factory=NamingConfig)
 
     def __post_init__(self) -> None:
-        if self.n_samples < 2:
-            raise ValueError(f"ConceptConfig.n_samples must be >= 2, got {self.n_samples}")
+        if self.n_samples < MIN_CONCEPT_SAMPLES:
+            raise ValueError(f"ConceptConfig.n_samples must be >= {MIN_CONCEPT_SAMPLES}, got {self.n_samples}")
         if self.max_clusters < 1 or self.max_iterations < 1:
             raise ValueError("ConceptConfig.max_clusters and max_iterations must be >= 1")
         if not 0.0 <= self.min_weight < 1.0:
@@ -88,7 +93,7 @@ class ConceptSet:
     config: ConceptConfig
     seed: int
     n_components_used: int
-    """Components of the mixture with any weight (>= 1e-3) before the meaningful ones were kept."""
+    """Components of the mixture with any weight (>= :data:`USED_WEIGHT`) before the meaningful ones were kept."""
 
     @property
     def concepts(self) -> frozenset[Concept]:
@@ -196,8 +201,8 @@ class ConceptSet:
 def draw_samples(push: np.ndarray, n: int, rng: np.random.Generator, how: str = "per_push") -> np.ndarray:
     """Indices of ``n`` of the samples whose push ids are ``push`` (m,): per push (a random
     push, then one of its samples, with replacement) or uniformly (without replacement)."""
-    if len(push) < 2:
-        raise ValueError(f"need at least 2 samples to learn concepts, got {len(push)}")
+    if len(push) < MIN_CONCEPT_SAMPLES:
+        raise ValueError(f"need at least {MIN_CONCEPT_SAMPLES} samples to learn concepts, got {len(push)}")
     if how == "uniform":
         return np.asarray(rng.choice(len(push), size=min(n, len(push)), replace=False))
     if how != "per_push":
@@ -215,7 +220,7 @@ def fit_concepts(features: np.ndarray, push: np.ndarray, seed: int, config: Conc
     push ids."""
     config = config or ConceptConfig()
     features = np.asarray(features, dtype=float)
-    if features.ndim != 2 or features.shape[1] != FEATURE_DIM or len(push) != len(features):
+    if features.ndim != BATCH_NDIM or features.shape[1] != FEATURE_DIM or len(push) != len(features):
         raise ValueError(f"features must be (m, {FEATURE_DIM}) with one push id a row, got {features.shape}")
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
     idx = draw_samples(np.asarray(push), config.n_samples, rng, config.draw)
@@ -248,4 +253,4 @@ def fit_concepts(features: np.ndarray, push: np.ndarray, seed: int, config: Conc
     total = sum(c.weight for c in clusters)
     clusters = [Cluster(c.concept, c.weight / total, c.mean, c.covariance) for c in clusters]
     clusters.sort(key=lambda c: (int(c.concept), -c.weight))
-    return ConceptSet(tuple(clusters), config.scale, config, seed, int(np.sum(weights >= 1e-3)))
+    return ConceptSet(tuple(clusters), config.scale, config, seed, int(np.sum(weights >= USED_WEIGHT)))

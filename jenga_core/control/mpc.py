@@ -45,6 +45,9 @@ from jenga_core.primitives.records import ACTION_DIM, STATE_DIM, ActionIndex, St
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
 
+MIN_SAMPLES = 2
+"""Fewest action sequences a decision samples: sequence 0 holds the last action, the others explore."""
+
 
 @dataclass(frozen=True)
 class MPCConfig:
@@ -93,8 +96,8 @@ class MPCConfig:
     def __post_init__(self) -> None:
         if self.horizon < 1:
             raise ValueError(f"MPCConfig.horizon must be >= 1, got {self.horizon}")
-        if self.samples < 2:
-            raise ValueError(f"MPCConfig.samples must be >= 2, got {self.samples}")
+        if self.samples < MIN_SAMPLES:
+            raise ValueError(f"MPCConfig.samples must be >= {MIN_SAMPLES}, got {self.samples}")
         if not 0.0 <= self.hold_fraction <= 1.0:
             raise ValueError(f"MPCConfig.hold_fraction must be in [0, 1], got {self.hold_fraction}")
         if self.length_unit <= 0 or self.heading_unit <= 0:

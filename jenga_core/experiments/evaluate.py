@@ -35,7 +35,7 @@ from matplotlib.figure import Figure
 
 from jenga_core.baselines.feedforward import FeedForwardConfig, FeedForwardNet
 from jenga_core.baselines.mixture import MixtureConfig, MixtureOfRegressions
-from jenga_core.baselines.ppo import PPOConfig, train_ppo
+from jenga_core.baselines.ppo import MIN_PPO_SAMPLES, PPOConfig, train_ppo
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig
 from jenga_core.control.mpc import MPCConfig, MPCPolicy
@@ -51,7 +51,7 @@ from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import OracleController
 from jenga_core.game.play import GameController, GameRecord, PlayConfig, PolicyController, play_game
 from jenga_core.models.bnn import BNNConfig
-from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
+from jenga_core.models.hma import MIN_TRAINING_SAMPLES, HMAModel, TrainConfig, train_hma
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import ExtractionEnd
 from jenga_core.store.cancelled import RunCancelled
@@ -62,6 +62,12 @@ from jenga_core.store.store import RunInfo, StoreError, TrialStore
 METHODS = ("hma", "mixture", "feedforward", "ppo")
 """Every method the curve knows, in the order it is drawn."""
 MODEL_BASED = ("hma", "mixture", "feedforward")
+MIN_BUDGET = max(MIN_TRAINING_SAMPLES, MIN_PPO_SAMPLES)
+"""Fewest samples a budget of the curve may be: what HMA and PPO each need to train on, a count."""
+MAX_ATTEMPTS = 100
+"""Most attempts of each point of the curve (a guard), a count."""
+MAX_TEST_TOWERS = 100
+"""Most unseen test towers every cell plays (a guard), a count."""
 
 
 @dataclass(frozen=True)
@@ -93,12 +99,12 @@ class EvaluateConfig:
         if unknown or not self.methods:
             raise ValueError(f"methods must be some of {METHODS}, got {self.methods}")
         for name, budgets in (("budgets", self.budgets), ("ppo_budgets", self.ppo_budgets)):
-            if not budgets or min(budgets) < 2 or list(budgets) != sorted(set(budgets)):
-                raise ValueError(f"{name} must be increasing sample counts of at least 2, got {budgets}")
-        if not 1 <= self.attempts <= 100:
-            raise ValueError(f"attempts must be 1 to 100, got {self.attempts}")
-        if not 1 <= self.test_towers <= 100:
-            raise ValueError(f"test_towers must be 1 to 100, got {self.test_towers}")
+            if not budgets or min(budgets) < MIN_BUDGET or list(budgets) != sorted(set(budgets)):
+                raise ValueError(f"{name} must be increasing sample counts of at least {MIN_BUDGET}, got {budgets}")
+        if not 1 <= self.attempts <= MAX_ATTEMPTS:
+            raise ValueError(f"attempts must be 1 to {MAX_ATTEMPTS}, got {self.attempts}")
+        if not 1 <= self.test_towers <= MAX_TEST_TOWERS:
+            raise ValueError(f"test_towers must be 1 to {MAX_TEST_TOWERS}, got {self.test_towers}")
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> EvaluateConfig:

@@ -7,14 +7,27 @@ from pathlib import Path
 from typing import Any
 
 from jenga_core.concepts.plot import plot_concepts
+from jenga_core.experiments.explore import MAX_SEED
 from jenga_core.experiments.monitor import Monitor, QuietMonitor, check_stop
-from jenga_core.models.hma import CONCEPTS_FILE, DYNAMICS_FILE, MANIFEST_FILE, HMAModel, TrainConfig, train_hma
+from jenga_core.models.hma import (
+    CONCEPTS_FILE,
+    DYNAMICS_FILE,
+    MANIFEST_FILE,
+    MIN_TRAINING_SAMPLES,
+    HMAModel,
+    TrainConfig,
+    train_hma,
+)
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.store.schema import RunKind, RunStatus, SessionKind, StepKind
 from jenga_core.store.store import StoreError, TrialStore
 
 MODEL_ARTIFACTS = (("hma/concepts", CONCEPTS_FILE), ("hma/dynamics", DYNAMICS_FILE), ("hma/manifest", MANIFEST_FILE))
 """The artifact kinds of a trained model and their files in its folder."""
+MAX_ITERATIONS = 1_000_000
+"""Most ADVI iterations a training request may ask for (a guard), a count."""
+PERCENT = 100
+"""A training's progress runs from 0 to this, percent."""
 
 
 @dataclass(frozen=True)
@@ -30,12 +43,12 @@ class TrainRequest:
     config: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
-        if self.samples is not None and self.samples < 2:
-            raise ValueError(f"samples must be at least 2, got {self.samples}")
-        if self.iterations is not None and not 1 <= self.iterations <= 1_000_000:
-            raise ValueError(f"iterations must be 1 to 1000000, got {self.iterations}")
-        if not 0 <= self.seed <= 2**32 - 1:
-            raise ValueError(f"seed must be 0 to {2**32 - 1}, got {self.seed}")
+        if self.samples is not None and self.samples < MIN_TRAINING_SAMPLES:
+            raise ValueError(f"samples must be at least {MIN_TRAINING_SAMPLES}, got {self.samples}")
+        if self.iterations is not None and not 1 <= self.iterations <= MAX_ITERATIONS:
+            raise ValueError(f"iterations must be 1 to {MAX_ITERATIONS}, got {self.iterations}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be 0 to {MAX_SEED}, got {self.seed}")
 
     def train_config(self) -> TrainConfig:
         dyn = replace(self.config.dynamics, seed=self.seed)
@@ -71,8 +84,8 @@ def training_data(
         if samples > len(data):
             raise StoreError(f"{samples} samples asked for, the runs {ids} have only {len(data)}")
         data = data.take_first(samples)
-    if len(data) < 2:
-        raise StoreError(f"the runs {ids} have {len(data)} samples: training needs at least 2")
+    if len(data) < MIN_TRAINING_SAMPLES:
+        raise StoreError(f"the runs {ids} have {len(data)} samples: training needs at least {MIN_TRAINING_SAMPLES}")
     return data, ids
 
 
@@ -113,7 +126,7 @@ class Training:
             raise RuntimeError("open the training before running it")
         mon = monitor or QuietMonitor()
         run_id, data = self.run_id, self.data
-        mon.opened(run_id, 100, self.unit)
+        mon.opened(run_id, PERCENT, self.unit)
         done = 0
         config = self.request.train_config()
         iterations = config.dynamics.iterations
@@ -147,6 +160,6 @@ class Training:
                     self.store.log_metric(run_id, "elbo", float(diag.elbo[k]), k, StepKind.ITERATION)
             for name, count in report.concept_counts.items():
                 self.store.log_metric(run_id, f"samples/{name}", float(count), 0, StepKind.ITERATION)
-            if done < 100:
-                mon.advanced(100 - done)
+            if done < PERCENT:
+                mon.advanced(PERCENT - done)
         return model, report, folder

@@ -34,7 +34,7 @@ from jenga_core.concepts.concept import N_CONCEPTS, Concept
 from jenga_core.models.model_file import read_model_file, write_model_file
 from jenga_core.models.protocol import StatePrediction
 from jenga_core.models.transitions import TransitionSet
-from jenga_core.primitives.records import ACTION_DIM, ACTION_FIELDS, STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import ACTION_DIM, ACTION_FIELDS, BATCH_NDIM, STATE_DIM, STATE_FIELDS
 
 FORMAT_VERSION = 1
 """Version of the file :meth:`BayesianNN.save` writes."""
@@ -323,7 +323,7 @@ def _check_inputs(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     states = np.asarray(states, dtype=float)
     actions = np.asarray(actions, dtype=float)
-    if states.ndim != 2 or states.shape[1] != STATE_DIM:
+    if states.ndim != BATCH_NDIM or states.shape[1] != STATE_DIM:
         raise ValueError(f"states must have shape (n, {STATE_DIM}), got {states.shape}")
     n = states.shape[0]
     if actions.shape != (n, ACTION_DIM):

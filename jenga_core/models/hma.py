@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from jenga_core.concepts.clustering import ConceptConfig, ConceptSet
+from jenga_core.concepts.clustering import MIN_CONCEPT_SAMPLES, ConceptConfig, ConceptSet
 from jenga_core.concepts.concept import Concept
 from jenga_core.concepts.consistency import ConsistencyReport, learn_concepts
 from jenga_core.files import staged_folder, write_text
@@ -29,6 +29,8 @@ FORMAT_VERSION = 1
 CONCEPTS_FILE = "concepts.json"
 DYNAMICS_FILE = "dynamics.npz"
 MANIFEST_FILE = "manifest.json"
+MIN_TRAINING_SAMPLES = MIN_CONCEPT_SAMPLES
+"""Fewest exploration samples HMA trains on: as few as its concepts are learnt from, a count."""
 
 
 @dataclass(frozen=True)
@@ -117,8 +119,8 @@ def train_hma(
     of ADVI iterations done); an exception it raises stops training."""
     config = config or TrainConfig()
     tell = on_progress or (lambda _phase, _fraction: None)
-    if len(data) < 2:
-        raise ValueError(f"training needs at least 2 exploration samples, got {len(data)}")
+    if len(data) < MIN_TRAINING_SAMPLES:
+        raise ValueError(f"training needs at least {MIN_TRAINING_SAMPLES} exploration samples, got {len(data)}")
     t0 = time.perf_counter()
     tell("concepts", 0.0)
     concepts, consistency = learn_concepts(

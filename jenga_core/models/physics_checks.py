@@ -28,6 +28,10 @@ from jenga_core.primitives.records import StateIndex
 
 MOVING: tuple[Concept, ...] = (Concept.EASY_MOVE, Concept.HARD_MOVE)
 """The concepts of a block that moves."""
+_MIN_RANK_POINTS = 3
+"""Fewest points a rank correlation is computed from, a count."""
+_MIN_SLOPE_POINTS = 2
+"""Fewest points a slope is fitted to, a count."""
 
 
 @dataclass(frozen=True)
@@ -128,13 +132,13 @@ def _ranks(x: np.ndarray) -> np.ndarray:
 
 def _rank_correlation(x: np.ndarray, y: np.ndarray) -> float:
     """Spearman's rank correlation (NaN if either is constant or there are fewer than 3 points)."""
-    if len(x) < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
+    if len(x) < _MIN_RANK_POINTS or np.ptp(x) == 0 or np.ptp(y) == 0:
         return float("nan")
     return float(np.corrcoef(_ranks(x), _ranks(y))[0, 1])
 
 
 def _slope(x: np.ndarray, y: np.ndarray) -> float:
-    if len(x) < 2 or np.ptp(x) == 0:
+    if len(x) < _MIN_SLOPE_POINTS or np.ptp(x) == 0:
         return float("nan")
     return float(np.polyfit(x, y, 1)[0])
 

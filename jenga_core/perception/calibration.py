@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS
+from jenga_core.primitives.records import BATCH_NDIM, STATE_DIM, STATE_FIELDS
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import TowerSim
 
@@ -82,7 +82,7 @@ class FieldErrors:
 def field_errors(errors: np.ndarray | Sequence[np.ndarray]) -> FieldErrors:
     """Summarise errors (n, 9), or a sequence of such arrays pooled (e.g. one per tower)."""
     e = np.asarray(errors, dtype=float) if isinstance(errors, np.ndarray) else np.concatenate(list(errors), axis=0)
-    if e.ndim != 2 or e.shape[1] != STATE_DIM or len(e) == 0:
+    if e.ndim != BATCH_NDIM or e.shape[1] != STATE_DIM or len(e) == 0:
         raise ValueError(f"errors must have shape (n >= 1, {STATE_DIM}), got {e.shape}")
     if not np.isfinite(e).all():
         raise ValueError("errors must be finite")

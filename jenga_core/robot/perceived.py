@@ -59,6 +59,7 @@ from jenga_core.perception.segment import Segmenter
 from jenga_core.perception.tracker import Fingertip, PushTracker, TrackerConfig
 from jenga_core.primitives.push import ConstantPush, PushConfig, PushFrame, PushObservation, PushPolicy, push
 from jenga_core.primitives.records import (
+    BATCH_NDIM,
     STATE_DIM,
     STATE_F,
     STATE_FIELDS,
@@ -278,7 +279,7 @@ def measured_observation_std(errors: np.ndarray, floor: float = 1e-6) -> np.ndar
     STATE_FIELDS order, SI units): the root mean square per field, so a bias (the force filter's
     lag, a tracking offset) counts as noise too; floored at ``floor``."""
     e = np.asarray(errors, dtype=float)
-    if e.ndim != 2 or e.shape[1] != STATE_DIM or len(e) == 0:
+    if e.ndim != BATCH_NDIM or e.shape[1] != STATE_DIM or len(e) == 0:
         raise ValueError(f"errors must have shape (n >= 1, {STATE_DIM}), got {e.shape}")
     if not np.isfinite(e).all():
         raise ValueError("errors must be finite")

@@ -34,6 +34,7 @@ from jenga_core.files import DiskUnavailable
 from jenga_core.primitives.records import (
     ACTION_DIM,
     ACTION_FIELDS,
+    BATCH_NDIM,
     STATE_DIM,
     STATE_FIELDS,
     ExtractionEnd,
@@ -59,6 +60,10 @@ SAMPLE_VECTORS: dict[str, int] = {
 }
 """Each stored sample vector and its length, in the order they lie in a sample's blob."""
 SAMPLE_WIDTH = sum(SAMPLE_VECTORS.values())
+SHOWN_DEPENDENTS = 20
+"""Most dependent runs a :class:`RunInUseError` names (the rest are "..."), a count."""
+PROBABILITY_TOLERANCE = 1e-6
+"""How far from one a stored belief's probabilities may sum (absolute, dimensionless)."""
 
 
 class StoreError(ValueError):
@@ -106,7 +111,8 @@ class RunInUseError(StoreError):
     """A run that other runs depend on was asked to be deleted without ``force``."""
 
     def __init__(self, run_id: int, dependents: list[int]) -> None:
-        shown = ", ".join(str(d) for d in dependents[:20]) + (" ..." if len(dependents) > 20 else "")
+        more = " ..." if len(dependents) > SHOWN_DEPENDENTS else ""
+        shown = ", ".join(str(d) for d in dependents[:SHOWN_DEPENDENTS]) + more
         super().__init__(f"run {run_id} is used by runs {shown}: delete with force to delete it anyway")
         self.run_id = run_id
         self.dependents = dependents
@@ -613,7 +619,12 @@ class TrialStore:
     ) -> int:
         """A belief over named concepts at one sample; probabilities must sum to one."""
         p = np.asarray(probabilities, dtype=_F8)
-        if p.shape != (len(concepts),) or not np.all(np.isfinite(p)) or np.any(p < 0) or abs(p.sum() - 1) > 1e-6:
+        if (
+            p.shape != (len(concepts),)
+            or not np.all(np.isfinite(p))
+            or np.any(p < 0)
+            or abs(p.sum() - 1) > PROBABILITY_TOLERANCE
+        ):
             raise StoreError(
                 f"belief over {list(concepts)} must be {len(concepts)} probabilities summing to 1, got {p}"
             )
@@ -632,9 +643,9 @@ class TrialStore:
         """Beliefs at many samples in one transaction: ``probabilities`` (n, k) rows summing to one,
         ``sample_ids`` (n,)."""
         p = np.asarray(probabilities, dtype=_F8)
-        if p.ndim != 2 or p.shape[1] != len(concepts) or len(p) != len(sample_ids):
+        if p.ndim != BATCH_NDIM or p.shape[1] != len(concepts) or len(p) != len(sample_ids):
             raise StoreError(f"beliefs must be ({len(sample_ids)}, {len(concepts)}), got {p.shape}")
-        if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(np.abs(p.sum(axis=1) - 1) > 1e-6):
+        if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(np.abs(p.sum(axis=1) - 1) > PROBABILITY_TOLERANCE):
             raise StoreError("every belief must be probabilities summing to 1")
         names = {"names": list(concepts)}
         with self._write, Session(self.engine) as s, s.begin():
