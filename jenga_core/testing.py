@@ -254,6 +254,14 @@ def _check_predict(model: DynamicsModel, case: _Case) -> StatePrediction:
 MEAN_TOLERANCE = 1e-3
 """How far ``predict_mean`` may be from ``predict``'s mean, in predictive standard deviations
 (float32 arithmetic is about 1e-6 of them)."""
+CONCEPT_SPREAD = 1e-3
+"""Least a concept-using model's mean must move across concepts, in predictive standard deviations."""
+SAMPLE_MEAN_Z = 6.0
+"""Largest z-score of the samples' mean against ``predict``'s mean, per row and field (dimensionless)."""
+SPREAD_MEDIAN_RANGE = (0.85, 1.15)
+"""Closed range of the median ratio of the samples' std to ``predict``'s std (dimensionless)."""
+SPREAD_RANGE = (0.5, 1.5)
+"""Open range of every ratio of the samples' std to ``predict``'s std (dimensionless)."""
 
 
 def _check_mean(model: MeanPredictor, case: _Case, pred: StatePrediction) -> None:
@@ -270,7 +278,7 @@ def _check_concepts(model: DynamicsModel, case: _Case, pred: StatePrediction) ->
     for c in Concept:
         other = model.predict(case.states, case.actions, np.full(case.n, int(c)))
         spread = max(spread, float(np.max(np.abs(other.mean - pred.mean) / pred.std)))
-    if spread < 1e-3:
+    if spread < CONCEPT_SPREAD:
         raise _fail(model, "uses_concepts is True but predictions do not depend on the concept")
     _expect_raises(
         model, (ValueError,), "predict without concepts", lambda: model.predict(case.states, case.actions, None)
@@ -303,11 +311,12 @@ def _check_sample(model: DynamicsModel, case: _Case, pred: StatePrediction, n_sa
     if not np.array_equal(draws, draw()):
         raise _fail(model, "sample with the same seeded generator gave different draws")
     z = (draws.mean(axis=0) - pred.mean) / (pred.std / np.sqrt(n_samples))
-    if np.max(np.abs(z)) > 6.0:
+    if np.max(np.abs(z)) > SAMPLE_MEAN_Z:
         i, j = np.unravel_index(np.argmax(np.abs(z)), z.shape)
         raise _fail(model, f"sample mean disagrees with predict mean (row {i}, {STATE_FIELDS[j]}: z = {z[i, j]:.1f})")
     ratio = draws.std(axis=0) / pred.std
-    if not 0.85 <= np.median(ratio) <= 1.15 or not np.all((ratio > 0.5) & (ratio < 1.5)):
+    (median_low, median_high), (low, high) = SPREAD_MEDIAN_RANGE, SPREAD_RANGE
+    if not median_low <= np.median(ratio) <= median_high or not np.all((ratio > low) & (ratio < high)):
         raise _fail(
             model,
             f"sample spread disagrees with predict std (ratio median {np.median(ratio):.2f}, "

@@ -36,6 +36,8 @@ LOST_MM = 5.0
 """A push whose last estimate is further than this (mm) from the block is counted as lost."""
 _MIN_AREA = 30
 """True instances smaller than this (pixels) are left out of the IoU: slivers no segmenter can see."""
+_LOOSE_LOAD = 1e-3
+"""Blocks carrying less than this (newtons) from the layer above are loose: the bench pushes them."""
 
 
 @dataclass(frozen=True)
@@ -98,7 +100,7 @@ class _Push:
 
 def _loose_blocks(sim: TowerSim, n: int, min_layer: int) -> list[BlockId]:
     loads = sim.block_loads()
-    loose = [b for b in sim.spec.playable_blocks() if b.layer >= min_layer and loads[b.index] < 1e-3]
+    loose = [b for b in sim.spec.playable_blocks() if b.layer >= min_layer and loads[b.index] < _LOOSE_LOAD]
     return loose[:n]
 
 

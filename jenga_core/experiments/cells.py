@@ -28,6 +28,8 @@ from jenga_core.files import write_text
 GRID_FILE = "grid.json"
 CEILING_FILE = "ceiling.json"
 CELLS_DIR = "cells"
+CELL_PARTS = ("method", "budget", "attempt")
+"""The colon-separated parts of a cell's spec, in order (``hma:100:3``)."""
 
 CHOOSING_FIELDS = ("methods", "attempts")
 """Config fields that choose which cells run but change none: left out of the config hash."""
@@ -148,7 +150,7 @@ def cell_name(method: str, budget: int, attempt: int) -> str:
 def parse_cell(spec: str) -> tuple[str, int, int]:
     """``"hma:100:3"`` -> ``("hma", 100, 3)``; ValueError naming the expected form otherwise."""
     parts = spec.split(":")
-    if len(parts) != 3:
+    if len(parts) != len(CELL_PARTS):
         raise ValueError(f"a cell is method:budget:attempt (e.g. hma:100:3), got {spec!r}")
     method, budget, attempt = parts
     try:

@@ -25,7 +25,9 @@ from jenga_core.store.schema import RunKind, SessionKind
 from jenga_core.store.store import TrialStore
 
 MAX_TOWERS = 1000
+"""Most towers one exploration or one run of games takes (a guard), a count."""
 MAX_SEED = 2**32 - 1
+"""Largest seed of a run's towers (an unsigned 32-bit integer)."""
 
 
 @dataclass(frozen=True)

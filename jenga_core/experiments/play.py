@@ -25,6 +25,7 @@ from scipy import stats
 
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig, HMAController, StateObserver
+from jenga_core.experiments.explore import MAX_SEED, MAX_TOWERS
 from jenga_core.experiments.monitor import (
     Monitor,
     PushCounter,
@@ -60,6 +61,8 @@ from jenga_core.store.store import StoreError, TrialStore
 
 PLAY_SEED = 1000
 """Default seed of the test towers: apart from exploration's seeds (0, 1, ...)."""
+MIN_CI_VALUES = 2
+"""Fewest values a 95% interval of the mean is drawn from (Student t needs one degree of freedom)."""
 
 Engine = Literal["window", "hmm"]
 Player = Literal["hma", "oracle", "exploration"]
@@ -136,10 +139,10 @@ class PlayRequest:
     ``oracle_max``, the ceiling beside the static expected maximum."""
 
     def __post_init__(self) -> None:
-        if not 1 <= self.towers <= 1000:
-            raise ValueError(f"towers must be 1 to 1000, got {self.towers}")
-        if not 0 <= self.seed <= 2**32 - 1:
-            raise ValueError(f"seed must be 0 to {2**32 - 1}, got {self.seed}")
+        if not 1 <= self.towers <= MAX_TOWERS:
+            raise ValueError(f"towers must be 1 to {MAX_TOWERS}, got {self.towers}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be 0 to {MAX_SEED}, got {self.seed}")
         if self.max_pushes is not None and self.max_pushes < 1:
             raise ValueError(f"max_pushes must be at least 1, got {self.max_pushes}")
         if self.inference not in ("window", "hmm"):
@@ -652,7 +655,7 @@ def mean_ci95(values: list[float]) -> tuple[float, float, float]:
     if n == 0:
         return float("nan"), float("nan"), float("nan")
     mean = float(np.mean(values))
-    if n < 2:
+    if n < MIN_CI_VALUES:
         return mean, float("nan"), float("nan")
     half = float(stats.t.ppf(0.975, n - 1)) * float(np.std(values, ddof=1)) / np.sqrt(n)
     return mean, mean - half, mean + half

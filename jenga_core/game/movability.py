@@ -23,6 +23,10 @@ from jenga_core.sim.tower import TowerSim
 
 LOAD_THRESHOLD = 0.01
 """Blocks carrying less than this (newtons) from the layer above count as unloaded."""
+STUCK_DISPLACEMENT = 0.001
+"""A push stopped by the force limit that moved its block less than this (metres) is the stuck example."""
+EASY_FORCE = 0.5
+"""A push that reached its goal with a largest force under this (newtons) is the easy example."""
 
 
 @dataclass(frozen=True)
@@ -150,9 +154,9 @@ def example_pushes(seed: int, config: ProbeConfig | None = None) -> tuple[PushRe
     for block in spec.playable_blocks():
         sim.restore(rest)
         record = push(sim, block, ConstantPush(), config.push, goal_displacement=config.movable_displacement)
-        if stuck is None and record.end == PushEnd.FORCE_LIMIT and record.displacement < 0.001:
+        if stuck is None and record.end == PushEnd.FORCE_LIMIT and record.displacement < STUCK_DISPLACEMENT:
             stuck = record
-        elif easy is None and record.end == PushEnd.GOAL and record.max_force < 0.5:
+        elif easy is None and record.end == PushEnd.GOAL and record.max_force < EASY_FORCE:
             easy = record
         if stuck is not None and easy is not None:
             return stuck, easy

@@ -36,6 +36,8 @@ from jenga_core.sim.blocks import TowerSpec
 
 ON_CIRCLE = 1e-9
 """Metres within which a point counts as on the keep-out circle (rounding of :func:`exit_point`)."""
+_NO_ARC = 1e-9
+"""Metres under which the way round the keep-out circle is no way at all (no points)."""
 
 
 @dataclass(frozen=True)
@@ -144,15 +146,15 @@ def _around(a: np.ndarray, b: np.ndarray, radius: float, step: float) -> np.ndar
     on_a = np.array([radius * np.cos(ta), radius * np.sin(ta), a[2]])
     on_b = np.array([radius * np.cos(tb), radius * np.sin(tb), b[2]])
     parts = []
-    if np.linalg.norm(on_a - a) > 1e-9:
+    if np.linalg.norm(on_a - a) > ON_CIRCLE:
         parts.append(_line(a, on_a, step))
     length = float(np.hypot(radius * abs(dt), b[2] - a[2]))
-    if length > 1e-9:
+    if length > _NO_ARC:
         n = max(1, int(np.ceil(length / step - 1e-9)))
         s = np.arange(1, n + 1) / n
         t, z = ta + s * dt, a[2] + s * (b[2] - a[2])
         parts.append(np.stack([radius * np.cos(t), radius * np.sin(t), z], axis=1))
-    if np.linalg.norm(b - on_b) > 1e-9:
+    if np.linalg.norm(b - on_b) > ON_CIRCLE:
         parts.append(_line(on_b, b, step))
     if not parts:
         return np.zeros((0, 3))

@@ -17,6 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+_MIN_NAME_LENGTH = 3
+"""Characters of the shortest block name (``L5M``: ``L``, a layer number, a position letter)."""
+
 
 class Position(enum.IntEnum):
     """Where a block sits in its layer, along the layer's side-by-side axis."""
@@ -52,7 +55,7 @@ class BlockId:
         if "," in text:
             layer_text, pos_text = text.split(",", 1)
             return BlockId(int(layer_text), Position[pos_text.strip().upper()])
-        if len(text) < 3 or text[0].upper() != "L":
+        if len(text) < _MIN_NAME_LENGTH or text[0].upper() != "L":
             raise ValueError(f"cannot parse block name {text!r}; expected e.g. 'L05M' or '5,middle'")
         letter = text[-1].upper()
         by_letter = {p.name[0]: p for p in Position}

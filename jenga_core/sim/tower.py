@@ -28,6 +28,8 @@ _SETTLE_CLEARANCE = -1e-6
 """Vertical gap between layers at construction, metres. Slightly negative: every layer starts
 in contact, so the tower settles under its weight instead of dropping as a column in free fall
 (a 2 µm gap per layer let the top reach 0.7 m/s and scatter the top layers)."""
+_HORIZONTAL_AXES = 2
+"""The fingertip's horizontal joints (x, y), which come before its vertical one (z): a count."""
 
 
 @dataclass(frozen=True)
@@ -193,7 +195,7 @@ def _add_probe(m: mujoco.MjSpec, physics: PhysicsConfig, finger: FingerConfig, c
     ):
         m.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="wrist_ft")
     for axis, name in enumerate(("finger_x", "finger_y", "finger_z")):
-        kp = finger.kp if axis < 2 else finger.kp_vertical
+        kp = finger.kp if axis < _HORIZONTAL_AXES else finger.kp_vertical
         kv = 2.0 * finger.damping_ratio * np.sqrt(kp * finger.mass)
         act = m.add_actuator(name=f"servo_{name[-1]}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_position(kp=kp, kv=kv)
