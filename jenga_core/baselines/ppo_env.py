@@ -121,9 +121,7 @@ class JengaPushEnvConfig:
     retracts). The paper gives no range. With [0, 1] the threshold sits at the middle of the
     range, so PPO's initial policy (SB3's Gaussian around the middle of the rescaled space)
     retracts at every other millimetre and seldom reaches a block; with [-1, 1] it retracts
-    at 31% of steps. Over 3,000 samples on full towers (seed 0) the reward per 750 samples was
-    12, 27, 29, 55 with [-1, 1] (the first extractions in the last 750) against 0.5, 4, 10, 28
-    with [0, 1] (none): the same progress about 1,500 samples earlier."""
+    at about a third of the steps (jenga_core/DECISIONS.md, "PPO's action space")."""
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:

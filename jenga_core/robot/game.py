@@ -245,8 +245,8 @@ class RobotGameConfig:
     """Metres beyond the extraction trigger that the fingertip must have travelled past its
     standoff before a push hands over to extract/place (the estimated ``q_x`` must reach the
     trigger too). A push off the block's centre turns the block, so the contact point travels
-    further than the block's centre: on tower 1003 of the robot comparison the fingertip had gone
-    35 mm past the standoff, the block's centre truly 31.9 mm, and the gripper could not grasp it."""
+    further than the block's centre, and a hand-over on the fingertip's travel alone can leave
+    the block short of the gripper (jenga_core/DECISIONS.md, "Robot game settings")."""
     force_filter_cutoff: float | None = None
     """Cut-off (Hz) of the first-order low-pass filter on the driver's force readings, whose lag the
     force limit undoes (:class:`LagCompensated`); None: the driver's own
