@@ -19,6 +19,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from http import HTTPStatus
 from pathlib import Path
 
 import httpx
@@ -29,6 +30,10 @@ from server.jobs import Job
 from server.ops.memory import allocator
 from server.serving import serving
 from server.settings import Settings
+
+MIN_READINGS = 4
+"""Memory readings (besides the one after the jobs were cancelled) a soak needs before it tells
+whether its memory settled and how fast each third grew."""
 
 
 @dataclass(frozen=True)
@@ -72,7 +77,7 @@ class SoakResult:
     def memory_settled(self) -> bool:
         """The last third of the soak grew the memory by under 1% of its size then."""
         mb = self.rss_mb[:-1]  # the last was taken after the jobs were cancelled
-        if len(mb) < 4:
+        if len(mb) < MIN_READINGS:
             return False
         third = mb[2 * (len(mb) - 1) // 3]
         return mb[-1] - third < 0.01 * third
@@ -82,7 +87,7 @@ class SoakResult:
         """The memory's growth over each third of the soak, MB a minute (the samples are even in
         time; the last, taken after the jobs were cancelled, is left out)."""
         mb, t = self.rss_mb[:-1], self.rss_seconds[:-1]
-        if len(mb) < 4 or len(t) != len(mb):
+        if len(mb) < MIN_READINGS or len(t) != len(mb):
             return []
         cuts = [0, (len(mb) - 1) // 3, 2 * (len(mb) - 1) // 3, len(mb) - 1]
         return [60 * (mb[b] - mb[a]) / (t[b] - t[a]) for a, b in itertools.pairwise(cuts)]
@@ -116,7 +121,7 @@ def _client(url: str, sessions: list[int], stop: threading.Event, tally: _Tally,
                     r = http.get(path, params=params)
                     with tally.lock:
                         tally.requests += 1
-                    if r.status_code >= 500:
+                    if r.status_code >= HTTPStatus.INTERNAL_SERVER_ERROR:
                         tally.error(f"{r.status_code} on {path}: {r.text[:200]}")
                 running = [j["id"] for j in http.get("/jobs", params={"status": "running"}).json()]
                 if running:

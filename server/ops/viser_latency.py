@@ -103,7 +103,9 @@ class _ProbeClient:
     def __init__(self, url: str, blocks_node: str, n_frames: int, timeout: float) -> None:
         self.blocks_node = blocks_node
         self.arrived = np.full(n_frames, np.nan)
-        self.replayed = threading.Event()
+        self._replay_done = False
+        self._ready = threading.Event()
+        """Set when viser's replay of the scene ended (the probe tower is there) or the connection did."""
         self.last_arrived = threading.Event()
         self.error: BaseException | None = None
         self._ws: ClientConnection = connect(
@@ -132,13 +134,19 @@ class _ProbeClient:
         except BaseException as e:
             self.error = e
         finally:
-            self.replayed.set()
+            self._ready.set()
             self.last_arrived.set()
+
+    def wait_replayed(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` seconds) for viser's replay of the scene to the client to end
+        (its ``ReplayDoneMessage``): whether it did, the connection still open and unbroken."""
+        return self._ready.wait(timeout) and self._replay_done and self.error is None
 
     def _take(self, m: dict[str, Any], now: float) -> None:
         kind = m.get("type")
         if kind == "ReplayDoneMessage":
-            self.replayed.set()
+            self._replay_done = True
+            self._ready.set()
         elif kind == "SceneNodeUpdateMessage" and m.get("name") == self.blocks_node:
             positions = m.get("updates", {}).get("batched_positions")
             if positions is None:
@@ -177,12 +185,11 @@ def measure_pose_latency(
     client = _ProbeClient(ws_url, f"{node}/blocks", n_frames, timeout)
     stamps = np.full(n_frames, np.nan)
     try:
-        if not client.replayed.wait(timeout) or client.error is not None:
+        if not client.wait_replayed(timeout):
             raise RuntimeError(f"the viser client got no replay from {ws_url}: {client.error!r}")
-        pace = threading.Event()  # never set: a wait on it is a deadline-paced pause
         t0 = time.perf_counter()
         for k in range(n_frames):
-            pace.wait(max(0.0, t0 + k / rate - time.perf_counter()))
+            time.sleep(max(0.0, t0 + k / rate - time.perf_counter()))  # frame k is due at t0 + k / rate
             p = positions.copy()
             p[0, 0] = k * _STEP
             stamps[k] = time.perf_counter()
