@@ -77,7 +77,7 @@ class Settings(BaseSettings):
     driver ``JENGA_ROBOT_DRIVER``: motions sent, the camera segmented and tracked, the filtered
     force, the robot's own pose), ``perception`` (the same senses estimated on the simulation
     stepped directly, the probe placed by the push primitive) or ``noise`` (the true states plus
-    the sensing layer's Gaussian noise, as before issue 7)."""
+    the sensing layer's Gaussian noise)."""
     robot_driver: str = "emulated"
     """``JENGA_ROBOT_DRIVER``: the robot driver robot sessions play through, by its ``jenga.robots``
     entry-point name (``emulated``: the lab's MuJoCo rig; a lab's own hardware registers its own)."""

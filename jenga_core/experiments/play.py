@@ -84,11 +84,9 @@ PERCEIVED_OBSERVATION_STD: tuple[float, ...] = (
 """The observation noise (std, STATE_FIELDS order: q_x, q_y, q_z m, q_theta rad, f_x, f_y N, p m,
 J_x, J_y m) the inference assumes when playing from perceived state: the RMS error of
 :class:`~jenga_core.robot.perceived.PerceivedState`'s estimates against the truth with the learned
-segmenter (the shipped SegNet weights) and the +-2 mm tracker window, measured with
-``measure_perception`` on calibration towers 999, 998 and 997 (4 loose and 2 stuck blocks each, 30
-steps a push: 18 pushes, 420 samples; ``jenga_core.perception.calibration``; issue 7). Exact masks
-give nearly the same (q_x 2.56 mm, q_y 2.08 mm, q_theta 1.57 deg): most of the error is where the
-tracker loses a barely visible block, not the segmentation; force, p and J do not depend on it."""
+segmenter (the shipped SegNet weights) and the +-2 mm tracker window, measured by
+``jenga_core.perception.calibration.measure_perception`` on the calibration towers (how:
+jenga_core/DECISIONS.md, "Perceived observation noise")."""
 
 PERCEPTION_KEYS = tuple(f"perceived_error_rms/{name}" for name in STATE_FIELDS)
 """Metric keys of a perception game run: per push (step = the push's ordinal in the run), the RMS
