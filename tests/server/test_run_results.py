@@ -4,6 +4,7 @@ beliefs along each push, and a lab stopped mid-job closing its run as interrupte
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -117,9 +118,11 @@ def test_a_lab_stopped_by_sigterm_closes_its_running_run_as_interrupted(tmp_path
             sid = http.post("/sessions", json={"kind": "sim", "seed": 0}).json()["id"]
             job = http.post("/jobs/explorations", json={"session_id": sid, "towers": 3}).json()
             with http.stream("GET", f"/jobs/{job['id']}/events") as events:
+                kind = None
                 for line in events.iter_lines():
-                    if line.startswith("event: sample"):
-                        break  # it is exploring
+                    kind = line.split(":", 1)[1].strip() if line.startswith("event:") else kind
+                    if kind == "sample" and line.startswith("data:") and json.loads(line[5:])["push"] >= 1:
+                        break  # the second push has begun: the first is recorded whole
         lab.send_signal(signal.SIGTERM)
         # uvicorn shuts the lab down, then re-raises the signal it caught
         assert lab.wait(timeout=120) in (0, -signal.SIGTERM)
