@@ -9,10 +9,9 @@ blur) and minimises a class-weighted cross-entropy with Adam and a cosine learni
 Seeded: torch's global generator is seeded with ``seed`` and every draw comes from generators
 made from it (bit-identical runs on one machine and thread count, as far as torch allows).
 
-Command line (rendering needs ``MUJOCO_GL`` set by the caller, e.g. ``egl``)::
+The command line is ``jenga train-segnet`` (:mod:`server.cli.train`)::
 
-    python -m jenga_core.perception.train_segnet --seed 0 --frames 600 --epochs 30 \
-        --validation 40 --out data/perception/segnet.npz
+    jenga train-segnet --seed 0 --frames 600 --epochs 30 --validation 40 --out data/perception/segnet.npz
 
 The data options (``--plain-share``, ``--plain-disturbed``, ``--min-pushed``, ``--max-pushed``,
 ``--push-range``, ``--shadow-share``) default to the data that command used; the file's metadata
@@ -21,11 +20,9 @@ records the full command with them. Held-out frames are drawn with the same opti
 
 from __future__ import annotations
 
-import argparse
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -39,7 +36,6 @@ from jenga_core.perception.segnet import (
     SegNetConfig,
     SegNetSegmenter,
     patch_tensor,
-    save_segnet,
     seam_targets,
 )
 from jenga_core.perception.synthetic import FrameRenderer, SyntheticConfig
@@ -251,76 +247,3 @@ def train_segnet(
         val_iou = mean_iou(SegNetSegmenter(net), validation)
         classical_iou = mean_iou(ClassicalSegmenter(), validation)
     return net, TrainReport(tuple(losses), render_seconds, train_seconds, val_iou, classical_iou)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m jenga_core.perception.train_segnet``: render, train, score on held-out frames
-    (seed + 1000) and write the weights with the training facts in their metadata."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--frames", type=int, default=TrainConfig.frames)
-    parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    parser.add_argument("--validation", type=int, default=40, help="held-out frames scored at the end")
-    synthetic = SyntheticConfig()
-    parser.add_argument("--plain-share", type=float, default=TrainConfig.plain_share, help="share of plain-look frames")
-    parser.add_argument("--plain-disturbed", action="store_true", help="plain-look frames show a disturbed tower")
-    parser.add_argument("--min-pushed", type=int, default=synthetic.min_pushed, help="slid blocks a frame, at least")
-    parser.add_argument("--max-pushed", type=int, default=synthetic.max_pushed, help="slid blocks a frame, at most")
-    parser.add_argument("--push-range", type=float, default=synthetic.push_range, help="how far blocks slide out, m")
-    parser.add_argument("--shadow-share", type=float, default=synthetic.shadow_share, help="share with shadows")
-    parser.add_argument("--out", type=Path, required=True)
-    args = parser.parse_args(argv)
-    synthetic = replace(
-        synthetic,
-        min_pushed=args.min_pushed,
-        max_pushed=args.max_pushed,
-        push_range=args.push_range,
-        shadow_share=args.shadow_share,
-    )
-    config = TrainConfig(
-        seed=args.seed,
-        frames=args.frames,
-        epochs=args.epochs,
-        plain_share=args.plain_share,
-        plain_disturbed=args.plain_disturbed,
-        synthetic=synthetic,
-    )
-    t0 = time.perf_counter()
-    validation = render_patches(args.validation, args.seed + 1000, config.synthetic) if args.validation else None
-    net, report = train_segnet(config, validation=validation, log=print)
-    total = time.perf_counter() - t0
-    data_flags = (
-        f" --plain-share {args.plain_share:g}"
-        + (" --plain-disturbed" if args.plain_disturbed else "")
-        + f" --min-pushed {args.min_pushed} --max-pushed {args.max_pushed}"
-        + f" --push-range {args.push_range:g} --shadow-share {args.shadow_share:g}"
-    )
-    training = {
-        "command": (
-            "python -m jenga_core.perception.train_segnet "
-            f"--seed {args.seed} --frames {args.frames} --epochs {args.epochs} --validation {args.validation}"
-            + data_flags
-        ),
-        "config": {k: v for k, v in asdict(config).items() if k not in ("net", "synthetic")},
-        "synthetic": asdict(config.synthetic),
-        "final_loss": report.losses[-1],
-        "render_seconds": round(report.render_seconds, 1),
-        "train_seconds": round(report.train_seconds, 1),
-        "total_seconds": round(total, 1),
-        "validation_seed": args.seed + 1000,
-        "validation_frames": args.validation,
-        "validation_iou": report.validation_iou,
-        "classical_validation_iou": report.classical_iou,
-        "torch": torch.__version__,
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    save_segnet(args.out, net, training)
-    print(
-        f"wrote {args.out}: validation IoU {report.validation_iou:.3f} (classical {report.classical_iou:.3f}), "
-        f"render {report.render_seconds:.0f} s, train {report.train_seconds:.0f} s, total {total:.0f} s"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -61,7 +61,7 @@ def _commands(parser: argparse.ArgumentParser, prefix: str = "jenga") -> dict[st
 
 def test_every_flag_says_what_it_means() -> None:
     commands = _commands(build_parser())
-    assert len(commands) == 24
+    assert len(commands) == 25
     silent = [
         f"{line} {action.dest}"
         for line, parser in commands.items()

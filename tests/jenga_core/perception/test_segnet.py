@@ -22,7 +22,7 @@ from jenga_core.perception.segnet import (
     seam_targets,
 )
 from jenga_core.perception.synthetic import SyntheticConfig
-from jenga_core.perception.train_segnet import TrainConfig, main, render_patches, train_segnet
+from jenga_core.perception.train_segnet import TrainConfig, render_patches, train_segnet
 from tests.jenga_core.perception.conftest import PlainFrame
 
 SHIPPED = Path(__file__).resolve().parents[3] / "data" / "perception" / "segnet.npz"
@@ -140,14 +140,3 @@ def test_plain_disturbed_patches_show_slid_blocks_in_the_rig_look() -> None:
     assert np.array_equal(built.labels[0], built.labels[1]) and np.array_equal(built.images[0], built.images[2])
     assert all(not np.array_equal(s, built.labels[0]) for s in slid.labels)
     assert not np.array_equal(slid.labels[0], slid.labels[1])
-
-
-def test_command_line_records_the_data_options(tmp_path: Path) -> None:
-    out = tmp_path / "net.npz"
-    argv = ["--frames", "2", "--epochs", "1", "--validation", "0", "--out", str(out)]
-    assert main([*argv, "--plain-share", "0.5", "--plain-disturbed", "--min-pushed", "1", "--shadow-share", "0.5"]) == 0
-    _, meta = load_segnet(out)
-    training = meta["training"]
-    assert "--plain-disturbed" in training["command"] and "--min-pushed 1" in training["command"]
-    assert training["config"]["plain_share"] == 0.5 and training["config"]["plain_disturbed"] is True
-    assert training["synthetic"]["min_pushed"] == 1 and training["synthetic"]["shadow_share"] == 0.5
