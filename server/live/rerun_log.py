@@ -1,43 +1,33 @@
 """Rerun streams of runs: one recording per run, live to a locally served web viewer, saved as .rrd.
 
-Each run of the trial database gets its own ``rerun.RecordingStream``. The stream
-sends to two sinks at once: a gRPC client connection to the lab's one rerun gRPC server (live;
-the server relays to every connected viewer and buffers for viewers that connect late), and the
-file ``<rrd_dir>/run-<run_id>.rrd`` (saved; finalised, footer included, when the run ends).
+Each run of the trial database gets its own ``rerun.RecordingStream`` (ids, timelines and
+entities: :mod:`server.live.rerun_entities`; layout: :mod:`server.live.rerun_blueprint`). The
+stream sends to two sinks at once: a gRPC client connection to the lab's one rerun gRPC server
+(live; the server relays to every connected viewer and buffers for viewers that connect late),
+and the file ``<rrd_dir>/run-<run_id>.rrd`` (saved; finalised, footer included, when the run
+ends).
 
-Ids, timelines and entities: :mod:`server.live.rerun_entities`; the layout:
-:mod:`server.live.rerun_blueprint`; camera images: :mod:`server.live.rerun_overlay`.
+Threads: every rerun call is made by one writer thread that :class:`RerunLog` owns. The
+``LiveSink`` methods only put the event on a queue (microseconds) and never raise; samples are
+written in batches (``send_columns``), camera images drawn and compressed there
+(:mod:`server.live.rerun_overlay`). :meth:`RerunLog.flush` waits until all that was handed in is
+written.
 
-Threads: every rerun call is made by one writer thread that this object owns. The ``LiveSink``
-methods only put the event on a queue (microseconds) and never raise; samples are written in
-batches (``send_columns``). :meth:`RerunLog.flush` waits until all that was handed in is written.
-
-Serving: the gRPC server is rerun's own (``rerun.GrpcServerSink``), in process, bound to ``host``
-(loopback by default). The web viewer is the SDK's own (the rerun-sdk wheel embeds it: no
-internet), served by the ``rerun`` binary of the same wheel as a child process bound to
-``host`` (``rerun --web-viewer --bind``), stopped by :meth:`RerunLog.close`. Not
-``rerun.serve_web_viewer``: in rerun-sdk 0.41 it binds 0.0.0.0 (it takes no host) and cannot be
-stopped before the process exits.
+Serving (:mod:`server.live.rerun_serving`): the gRPC server is rerun's own
+(``rerun.GrpcServerSink``), in process, bound to ``host`` (loopback by default). The web viewer
+is the SDK's own, served by the ``rerun`` binary of the same wheel as a child process bound to
+``host`` (:mod:`server.live.rerun_viewer`). :meth:`RerunLog.close` stops both.
 """
 
 from __future__ import annotations
 
-import contextlib
-import importlib.util
 import logging
-import os
 import queue
-import re
-import socket
-import subprocess
-import sys
 import threading
 import time
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import urlencode
 
 import numpy as np
 import pyarrow as pa
@@ -57,46 +47,20 @@ from server.live.rerun_entities import (
     PERTURBATION,
     PUSH_TIMELINE,
     SAMPLE_TIMELINE,
-    SERVER_RECORDING_ID,
     belief_entity,
     recording_id,
 )
 from server.live.rerun_overlay import overlay_jpeg
+from server.live.rerun_serving import RerunServing
 
 log = logging.getLogger(__name__)
 
 _MAX_BATCH = 4096
+"""The most items the writer takes off its queue before it writes them."""
 _MAX_PENDING_IMAGES = 32
 """Camera images queued for the writer beyond which new ones are dropped (counted)."""
-
-
-class RerunLogError(RuntimeError):
-    """The rerun server or web viewer could not start."""
-
-
-class RerunPortInUseError(RerunLogError):
-    """A port the rerun server or web viewer needs is taken."""
-
-    def __init__(self, what: str, host: str, port: int) -> None:
-        super().__init__(f"rerun {what} cannot listen on {host}:{port}: the port is already in use")
-        self.what = what
-        self.host = host
-        self.port = port
-
-
-def viewer_link(viewer_base: str, *urls: str) -> str:
-    """A web viewer page opening ``urls`` (a ``rerun+http://.../proxy`` gRPC server, an http(s)
-    URL of an .rrd file, ...): the viewer reads each from a ``url`` query parameter."""
-    query = urlencode([("url", url) for url in urls])
-    return f"{viewer_base.rstrip('/')}/?{query}" if query else f"{viewer_base.rstrip('/')}/"
-
-
-def replay_url(viewer_base: str, rrd_http_url: str) -> str:
-    """The web viewer page that opens a saved run: ``viewer_base`` is the web viewer's origin
-    (e.g. ``http://127.0.0.1:9090``, :attr:`RerunLog.viewer_base`), ``rrd_http_url`` where the
-    .rrd is served. The browser fetches the file from the viewer's page, so a server on another
-    origin must answer it with ``Access-Control-Allow-Origin`` (CORS)."""
-    return viewer_link(viewer_base, rrd_http_url)
+RUN_FLUSH_TIMEOUT_S = 10.0
+"""How long closing a run's recording waits for its sinks to take what was logged, seconds."""
 
 
 # --- what the sink methods hand to the writer thread ---
@@ -104,6 +68,8 @@ def replay_url(viewer_base: str, rrd_http_url: str) -> str:
 
 @dataclass(frozen=True)
 class _Start:
+    """A run started: open its recording."""
+
     run_id: int
     kind: str
     session_id: str | None
@@ -111,18 +77,22 @@ class _Start:
 
 @dataclass(frozen=True)
 class _End:
+    """A run ended with ``status``: close its recording (its file gets its footer)."""
+
     run_id: int
     status: str
 
 
 @dataclass(frozen=True)
 class _Barrier:
+    """A flush: ``done`` is set once everything queued before it is written."""
+
     done: threading.Event = field(default_factory=threading.Event)
 
 
 @dataclass(frozen=True)
 class _Stop:
-    pass
+    """Closing: write what is queued, close the runs still open, end the writer thread."""
 
 
 _Item = _Start | SampleEvent | CameraEvent | _End | _Barrier | _Stop
@@ -130,6 +100,8 @@ _Item = _Start | SampleEvent | CameraEvent | _End | _Barrier | _Stop
 
 @dataclass
 class _Run:
+    """An open run's recording: its stream, its file, the concepts whose series are named."""
+
     stream: rr.RecordingStream
     path: Path
     concepts: set[str] = field(default_factory=set)
@@ -168,142 +140,6 @@ def _bar_chart_rows(values: np.ndarray) -> pa.Array | None:
     return rows if rows.type == data_type else None
 
 
-def _port_free(host: str, port: int) -> bool:
-    """Whether a server could listen on ``host:port`` now (SO_REUSEADDR, as servers bind)."""
-    family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    with socket.socket(family, socket.SOCK_STREAM) as probe:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            probe.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
-def _wait_listening(host: str, port: int, timeout_s: float) -> bool:
-    """Whether something accepts TCP connections on ``host:port`` within ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    retry = threading.Event()
-    while True:
-        try:
-            with socket.create_connection((host, port), timeout=max(0.05, deadline - time.monotonic())):
-                return True
-        except OSError:
-            if time.monotonic() >= deadline:
-                return False
-            retry.wait(0.02)
-
-
-def _wait_released(host: str, port: int, timeout_s: float) -> bool:
-    """Whether ``host:port`` is free again within ``timeout_s`` (a server shutting down)."""
-    deadline = time.monotonic() + timeout_s
-    retry = threading.Event()
-    while not _port_free(host, port):
-        if time.monotonic() >= deadline:
-            return False
-        retry.wait(0.005)
-    return True
-
-
-def rerun_binary() -> Path:
-    """The ``rerun`` binary of the installed rerun-sdk wheel (same version as the SDK)."""
-    spec = importlib.util.find_spec("rerun_cli")
-    if spec is None or spec.origin is None:
-        raise RerunLogError("the rerun binary of rerun-sdk is missing: no rerun_cli package")
-    name = "rerun.exe" if sys.platform.startswith("win") else "rerun"
-    path = Path(spec.origin).parent / name
-    if not path.is_file():
-        raise RerunLogError(f"the rerun binary of rerun-sdk is missing at {path}")
-    return path
-
-
-_HOSTING = re.compile(r"Hosting a web-viewer at http://[^\s:]+:(\d+)")
-_ANSI = re.compile(r"\x1b\[[0-9;]*m")
-
-
-class _WebViewerProcess:
-    """The SDK's web viewer served by the ``rerun`` binary, bound to ``host``: a child process."""
-
-    def __init__(self, host: str, port: int, connect_to: str, timeout_s: float, config_dir: Path) -> None:
-        env = {
-            **os.environ,
-            # The binary opens a browser on the viewer page; a browser command that does nothing
-            # keeps it from doing so (webbrowser crate: $BROWSER).
-            "BROWSER": "true",
-            "RUST_LOG": "warn,re_sdk::web_viewer=info",
-            # its own config folder, where usage analytics are switched off before it starts:
-            # a lab viewer sends nothing anywhere
-            "XDG_CONFIG_HOME": str(config_dir),
-        }
-        config_dir.mkdir(parents=True, exist_ok=True)
-        subprocess.run(
-            [str(rerun_binary()), "analytics", "disable"],
-            env=env,
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            timeout=timeout_s,
-            check=True,
-        )
-        args = [str(rerun_binary()), "--web-viewer", "--bind", host, "--web-viewer-port", str(port), connect_to]
-        self._proc = subprocess.Popen(
-            args,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            env=env,
-            text=True,
-            errors="replace",
-        )
-        self._finalizer = weakref.finalize(self, _stop_process, self._proc)
-        self._ready = threading.Event()
-        self._lines: list[str] = []
-        self.port = port
-        self._reader = threading.Thread(target=self._read, name="rerun-web-viewer-log", daemon=True)
-        self._reader.start()
-        if not self._ready.wait(timeout_s):
-            self.close()
-            raise RerunLogError(f"the rerun web viewer did not start within {timeout_s} s: {self._tail()}")
-        if self._proc.poll() is not None:
-            self.close()
-            tail = self._tail()
-            if "in use" in tail:
-                raise RerunPortInUseError("web viewer", host, port)
-            raise RerunLogError(f"the rerun web viewer exited: {tail}")
-
-    def _read(self) -> None:
-        stdout = self._proc.stdout
-        assert stdout is not None
-        for raw in stdout:
-            line = _ANSI.sub("", raw.rstrip())
-            if not self._ready.is_set():
-                self._lines.append(line)
-                found = _HOSTING.search(line)
-                if found:
-                    self.port = int(found.group(1))
-                    self._ready.set()
-            elif line:
-                log.debug("rerun web viewer: %s", line)
-        self._ready.set()  # the child exited (before it served, if it never did)
-
-    def _tail(self) -> str:
-        return " | ".join(line for line in self._lines[-5:] if line.strip())
-
-    def close(self) -> None:
-        self._finalizer()
-
-
-def _stop_process(proc: subprocess.Popen[str]) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-    if proc.stdout is not None:
-        proc.stdout.close()
-
-
 class RerunLog:
     """The rerun ``LiveSink``: one recording per run, live and saved (see the module docstring).
 
@@ -319,8 +155,9 @@ class RerunLog:
     much; rerun's cost is per call, so batches keep the writer's CPU low);
     ``start_timeout_s`` how long the server and viewer may take to start.
 
-    Raises :class:`RerunPortInUseError` if a port is taken, :class:`RerunLogError` if the
-    server or viewer does not start, ValueError for a ``grpc_port`` that is no port.
+    Raises ``RerunPortInUseError`` if a port is taken, ``RerunLogError`` if the server or viewer
+    does not start (both of :mod:`server.live.rerun_viewer`), ValueError for a ``grpc_port``
+    that is no port.
     """
 
     def __init__(
@@ -350,81 +187,41 @@ class RerunLog:
         self._dropped_images = 0
         self._closed = False
         self._runs: dict[int, _Run] = {}
-        self._server: rr.RecordingStream | None = None
-        self._web: _WebViewerProcess | None = None
-        self._grpc_url: str | None = None
-        self._grpc_port: int | None = None
-        self._web_port: int | None = None
-        if serve:
-            try:
-                self._start_server(grpc_port, server_memory_limit, start_timeout_s)
-                self._start_web_viewer(web_port, start_timeout_s)
-            except BaseException:
-                self._stop_serving()
-                raise
+        self._serving = (
+            RerunServing(
+                host,
+                grpc_port=grpc_port,
+                web_port=web_port,
+                memory_limit=server_memory_limit,
+                timeout_s=start_timeout_s,
+                config_dir=self.rrd_dir / ".rerun-config",
+            )
+            if serve
+            else None
+        )
         self._writer = threading.Thread(target=self._write_loop, name="rerun-log-writer", daemon=True)
         self._writer.start()
-
-    # --- serving ---
-
-    def _start_server(self, port: int, memory_limit: str, timeout_s: float) -> None:
-        if not 0 < port < 65536:
-            raise ValueError(f"grpc_port must be a port number (1..65535), got {port}")
-        if not _port_free(self.host, port):
-            raise RerunPortInUseError("gRPC server", self.host, port)
-        server = rr.RecordingStream(APPLICATION_ID, recording_id=SERVER_RECORDING_ID, send_properties=False)
-        sink = rr.GrpcServerSink(self.host, port, server_memory_limit=memory_limit)
-        server.set_sinks(sink)
-        self._server = server
-        self._grpc_port = port
-        if not _wait_listening(self.host, port, timeout_s):
-            raise RerunLogError(f"the rerun gRPC server did not listen on {self.host}:{port} within {timeout_s} s")
-        self._grpc_url = sink.uri
-
-    def _start_web_viewer(self, port: int, timeout_s: float) -> None:
-        assert self._grpc_url is not None
-        if port and not _port_free(self.host, port):
-            raise RerunPortInUseError("web viewer", self.host, port)
-        self._web = _WebViewerProcess(self.host, port, self._grpc_url, timeout_s, self.rrd_dir / ".rerun-config")
-        self._web_port = self._web.port
-
-    def _stop_serving(self) -> None:
-        if self._web is not None:
-            self._web.close()
-            self._web = None
-        if self._server is not None:
-            with contextlib.suppress(Exception):
-                self._server.flush(timeout_sec=5.0)
-            self._server.disconnect()  # shuts the gRPC server down, on its own thread
-            self._server = None
-            if self._grpc_port is not None and not _wait_released(self.host, self._grpc_port, 5.0):
-                log.warning("the rerun gRPC server still holds %s:%s", self.host, self._grpc_port)
 
     @property
     def grpc_url(self) -> str | None:
         """The gRPC server, ``rerun+http://<host>:<port>/proxy`` (None when not serving)."""
-        return self._grpc_url
+        return self._serving.grpc_url if self._serving is not None else None
 
     @property
     def web_port(self) -> int | None:
         """The port the web viewer serves on (None when not serving)."""
-        return self._web_port
+        return self._serving.web_port if self._serving is not None else None
 
     @property
     def viewer_base(self) -> str | None:
         """The web viewer's origin, ``http://<host>:<web_port>`` (None when not serving)."""
-        if self._web_port is None:
-            return None
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{host}:{self._web_port}"
+        return self._serving.viewer_base if self._serving is not None else None
 
     @property
     def viewer_url(self) -> str | None:
         """The page a browser (iframe) opens to watch runs live: the web viewer connected to the
         gRPC server (``?url=rerun+http://.../proxy``). None when not serving."""
-        if self.viewer_base is None or self._grpc_url is None:
-            return None
-        return viewer_link(self.viewer_base, self._grpc_url)
+        return self._serving.viewer_url if self._serving is not None else None
 
     def rrd_path(self, run_id: int) -> Path:
         """Where run ``run_id``'s recording is saved (complete once the run ended and
@@ -512,7 +309,8 @@ class RerunLog:
         self._writer.join(timeout_s)
         if self._writer.is_alive():
             log.error("rerun writer did not finish within %s s", timeout_s)
-        self._stop_serving()
+        if self._serving is not None:
+            self._serving.close()
 
     def __enter__(self) -> RerunLog:
         return self
@@ -585,8 +383,8 @@ class RerunLog:
         path = self.rrd_path(start.run_id)
         stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id(start.run_id))
         sinks: list[rr.GrpcSink | rr.FileSink] = [rr.FileSink(path)]
-        if self._grpc_url is not None:
-            sinks.append(rr.GrpcSink(self._grpc_url))
+        if self.grpc_url is not None:
+            sinks.append(rr.GrpcSink(self.grpc_url))
         stream.set_sinks(*sinks, default_blueprint=run_blueprint())
         stream.send_recording_name(f"run {start.run_id} ({start.kind})")
         stream.send_property(
@@ -604,7 +402,7 @@ class RerunLog:
             return
         try:
             run.stream.send_property("outcome", rr.AnyValues(status=status))
-            run.stream.flush(timeout_sec=10.0)
+            run.stream.flush(timeout_sec=RUN_FLUSH_TIMEOUT_S)
         finally:
             run.stream.disconnect()  # closes the gRPC connection; the file gets its footer
 

@@ -28,7 +28,9 @@ from server.live.rerun_entities import (
     belief_entity,
     recording_id,
 )
-from server.live.rerun_log import RerunLog, RerunPortInUseError, replay_url, rerun_binary
+from server.live.rerun_log import RerunLog
+from server.live.rerun_viewer import RerunPortInUseError, rerun_binary
+from server.serving import free_port
 
 CONCEPTS = ("free", "stuck", "loose block")
 
@@ -56,12 +58,6 @@ def listening_addresses(port: int) -> set[str]:
                 if state == "0A" and int(hex_port, 16) == port:  # 0A: LISTEN
                     found.add("v6" if v6 else socket.inet_ntoa(bytes.fromhex(address)[::-1]))
     return found
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def make_samples(run_id: int, n: int, *, seed: int, pushes: int = 3) -> list[SampleEvent]:
@@ -246,14 +242,6 @@ def test_samples_beyond_the_backlog_are_dropped_and_counted(tmp_path: Path) -> N
         assert [r.recording_id for r in RrdReader(log.rrd_path(6)).recordings()] == [recording_id(6)]
     finally:
         log.close()
-
-
-def test_replay_url_opens_the_rrd_url_in_the_viewer() -> None:
-    rrd = "http://127.0.0.1:8000/api/runs/3/rerun.rrd"
-    url = replay_url("http://127.0.0.1:9090/", rrd)
-    parts = urlsplit(url)
-    assert (parts.scheme, parts.netloc, parts.path) == ("http", "127.0.0.1:9090", "/")
-    assert parse_qs(parts.query) == {"url": [rrd]}
 
 
 def read_relayed_run(grpc_url: str, run_id: int, n_samples: int, work_dir: Path, timeout_s: float) -> dict[int, float]:
