@@ -4,7 +4,7 @@
     session = lab.create_session("sim", seed=0)
     job = lab.wait(lab.explore(session.id, towers=1))
 
-Answers are the API's own schemas (:mod:`server.schemas`). A refused request raises
+Answers are the API's own schemas (:mod:`server.api.schemas`). A refused request raises
 :class:`LabError` with the server's message; :meth:`LabClient.wait` follows a job's event
 stream (Server-Sent Events) to its end, no polling.
 """
@@ -17,7 +17,7 @@ from typing import Any, Self
 
 import httpx
 
-from server.schemas import JobOut, LiveState, RunOut, RunPage, SessionOut
+from server.api.schemas import JobOut, LiveState, RunOut, RunPage, SessionOut
 
 EventHandler = Callable[[str, dict[str, Any]], None]
 

@@ -33,7 +33,7 @@ from jenga_core.store.cancelled import RunCancelled
 from jenga_core.store.schema import SessionKind
 from jenga_core.store.store import StoreError, TrialStore
 from server.live.events import LiveSink, SampleEvent
-from server.memory import release_freed_memory
+from server.ops.memory import release_freed_memory
 from server.sessions import Session
 
 log = logging.getLogger(__name__)
@@ -526,7 +526,7 @@ class JobManager:
         job.compact()
         job.ended.set()
         self._let_go()
-        release_freed_memory()  # what the job freed goes back to the system (server/memory.py)
+        release_freed_memory()  # what the job freed goes back to the system (server/ops/memory.py)
 
     def cancel(self, job_id: int) -> Job:
         """Ask ``job_id`` to stop (a finished job is left as it is)."""

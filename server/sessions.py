@@ -29,10 +29,10 @@ from jenga_core.experiments.play import CameraView
 from jenga_core.primitives.records import StateIndex
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.tower import TowerSim
+from server.api.schemas import SessionKindName as SessionKind
+from server.api.schemas import SessionStatus
 from server.live.events import CameraEvent, LiveSink, camera_sinks
 from server.live.hub import FramePublisher
-from server.schemas import SessionKindName as SessionKind
-from server.schemas import SessionStatus
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""The API's one error shape: every 4xx (and 5xx) answer is an :class:`~server.schemas.ErrorOut`,
+"""The API's one error shape: every 4xx (and 5xx) answer is an :class:`~server.api.schemas.ErrorOut`,
 ``{"detail": "<what was wrong, in words>", "errors": [...]}``, with ``errors`` listing the
 fields a request failed validation on (422, malformed JSON included) and empty otherwise.
 
@@ -18,7 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.schemas import ErrorOut, FieldErrorOut
+from server.api.schemas import ErrorOut, FieldErrorOut
 
 VALIDATION_RESPONSE: dict[int | str, dict[str, Any]] = {
     422: {

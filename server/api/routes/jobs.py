@@ -18,11 +18,9 @@ from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
 from jenga_core.experiments.explore import Exploration, ExploreRequest
 from jenga_core.experiments.play import Games, PlayRequest, games_summary, model_folder, player_for
 from jenga_core.experiments.train import Training, TrainRequest
+from server.api.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
 from server.api.location import located, set_location
-from server.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
-from server.jobs import Job, JobError, JobManager, evaluation_summary, exploration_summary, training_summary
-from server.robot_play import robot_play_fields
-from server.schemas import (
+from server.api.schemas import (
     MAX_ROW_ID,
     ErrorOut,
     EvaluationCreate,
@@ -33,6 +31,8 @@ from server.schemas import (
     JobStatus,
     TrainingCreate,
 )
+from server.jobs import Job, JobError, JobManager, evaluation_summary, exploration_summary, training_summary
+from server.robot_play import robot_play_fields
 from server.sessions import Session
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])

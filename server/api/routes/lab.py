@@ -5,9 +5,9 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 
 from jenga_core.concepts.concept import Concept
+from server.api.deps import StoreDep
 from server.api.routes.viewers import proxied_viewer_urls
-from server.deps import StoreDep
-from server.schemas import LabOut
+from server.api.schemas import LabOut
 
 router = APIRouter(prefix="/lab", tags=["lab"])
 

@@ -26,9 +26,9 @@ from jenga_core.files import refused
 from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
 from jenga_core.store.store import StoreUnavailable, TrialStore
+from server.api.deps import SettingsDep, StoreDep
 from server.api.location import located, set_location
-from server.deps import SettingsDep, StoreDep
-from server.schemas import ErrorOut, ModelUploadOut
+from server.api.schemas import ErrorOut, ModelUploadOut
 
 router = APIRouter(prefix="/models", tags=["models"])
 

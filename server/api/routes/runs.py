@@ -21,10 +21,9 @@ from jenga_core.experiments.play import mean_ci95
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
 from jenga_core.store.store import StoreError, UnknownRunError
+from server.api.deps import StoreDep
 from server.api.routes.viewers import proxied_replay_url
-from server.deps import StoreDep
-from server.jobs import RECORDING_KIND
-from server.schemas import (
+from server.api.schemas import (
     ArtifactOut,
     ErrorOut,
     ExtractionOut,
@@ -40,6 +39,7 @@ from server.schemas import (
     RunPage,
     SamplePage,
 )
+from server.jobs import RECORDING_KIND
 
 router = APIRouter(prefix="/runs", tags=["runs"])
 

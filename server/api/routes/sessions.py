@@ -7,9 +7,9 @@ from typing import Any
 
 from fastapi import APIRouter, Request, Response
 
+from server.api.deps import JobsDep, SessionsDep
 from server.api.location import located, set_location
-from server.deps import JobsDep, SessionsDep
-from server.schemas import ErrorOut, IdPath, LiveState, SessionCreate, SessionOut, TowerOut
+from server.api.schemas import ErrorOut, IdPath, LiveState, SessionCreate, SessionOut, TowerOut
 from server.sessions import Session
 
 router = APIRouter(prefix="/sessions", tags=["sessions"])
