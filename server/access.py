@@ -30,12 +30,16 @@ def is_loopback(host: str) -> bool:
     return host in LOOPBACK
 
 
+MIN_TOKEN_LENGTH = 16
+"""The fewest characters a lab's token may have."""
+
+
 class TokenGate:
     """ASGI middleware: lets a request through only with the lab's token (see the module)."""
 
     def __init__(self, app: ASGIApp, token: str) -> None:
-        if len(token) < 16:
-            raise ValueError("the lab's token must be at least 16 characters (JENGA_TOKEN)")
+        if len(token) < MIN_TOKEN_LENGTH:
+            raise ValueError(f"the lab's token must be at least {MIN_TOKEN_LENGTH} characters (JENGA_TOKEN)")
         self.app = app
         self._token = token.encode()
 

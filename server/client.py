@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator
+from http import HTTPStatus
 from typing import Any, Self
 
 import httpx
@@ -53,13 +54,13 @@ class LabClient:
 
     def _call(self, method: str, path: str, **kwargs: Any) -> Any:
         r = self._http.request(method, path, **kwargs)
-        if r.status_code >= 400:
+        if r.status_code >= HTTPStatus.BAD_REQUEST:
             try:
                 detail = r.json().get("detail", r.text)
             except ValueError:
                 detail = r.text
             raise LabError(r.status_code, detail)
-        return None if r.status_code == 204 else r.json()
+        return None if r.status_code == HTTPStatus.NO_CONTENT else r.json()
 
     # -- sessions ------------------------------------------------------------------------
     def create_session(self, kind: str = "sim", seed: int = 0) -> SessionOut:
@@ -128,7 +129,7 @@ class LabClient:
         """The job's events ``(type, data)`` as they come, to its ``end`` event."""
         timeout = httpx.Timeout(self._http.timeout.connect, read=read_timeout)
         with self._http.stream("GET", f"/jobs/{job_id}/events", params={"after": after}, timeout=timeout) as r:
-            if r.status_code >= 400:
+            if r.status_code >= HTTPStatus.BAD_REQUEST:
                 r.read()
                 raise LabError(r.status_code, r.json().get("detail", r.text))
             kind: str | None = None

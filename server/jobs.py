@@ -44,6 +44,8 @@ LAB_STOPPED = "the lab stopped"
 """The error of a run that was going when the lab stopped (SIGTERM, Ctrl-C): ``interrupted``."""
 PROGRESS_EVERY = 5.0
 """Seconds between two progress documents a job keeps as its run's result while it runs."""
+PHASE_FRACTION_STEP = 1e-3
+"""The least change of a phase's fraction that goes out again as a progress event."""
 RECORDING_KIND = "rerun/recording"
 """The artifact kind of a run's .rrd file."""
 
@@ -314,7 +316,7 @@ class JobMonitor:
         """A new phase: kept on the job and sent as a progress event (once per change, so a
         phase told at every push step costs one event)."""
         job = self.job
-        if text == job.phase and abs(fraction - job.fraction) < 1e-3:
+        if text == job.phase and abs(fraction - job.fraction) < PHASE_FRACTION_STEP:
             return
         job.phase, job.fraction = text, fraction
         job.emit("progress", job.progress())

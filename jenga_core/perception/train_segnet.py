@@ -28,6 +28,7 @@ import numpy as np
 import torch
 import torch.nn.functional as nnf
 
+from jenga_core.perception.camera import PATCH_SIZE
 from jenga_core.perception.classical import ClassicalSegmenter
 from jenga_core.perception.segment import score_segmentation
 from jenga_core.perception.segnet import (
@@ -73,8 +74,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.frames < 1 or self.epochs < 1 or self.batch < 1 or self.threads < 1:
             raise ValueError("frames, epochs, batch and threads must be positive")
-        if self.crop < self.net.multiple or self.crop % self.net.multiple or self.crop > 280:
-            raise ValueError(f"crop must be a multiple of {self.net.multiple} up to 280, got {self.crop}")
+        if self.crop < self.net.multiple or self.crop % self.net.multiple or self.crop > PATCH_SIZE:
+            raise ValueError(f"crop must be a multiple of {self.net.multiple} up to {PATCH_SIZE}, got {self.crop}")
         if not 0 < self.final_lr <= self.lr:
             raise ValueError(f"need 0 < final_lr <= lr, got {self.final_lr}, {self.lr}")
         if len(self.class_weights) != N_CLASSES or min(self.class_weights) <= 0:
@@ -144,6 +145,10 @@ def render_patches(
     return PatchSet(np.stack(images), lab_arr, targets)
 
 
+BLUR_SHARE = 0.33
+"""The share of augmented patches that are blurred (a 3x3 Gaussian of random width)."""
+
+
 def augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     """Photometric augmentation of a batch (b, 3, h, w) float32 in [0, 1]: brightness, per-channel
     gain, contrast, gamma, Gaussian noise, and a Gaussian blur on about a third of the images."""
@@ -156,7 +161,7 @@ def augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     mean = x.mean(dim=(1, 2, 3), keepdim=True)
     x = (x - mean) * u(0.7, 1.3, b, 1, 1, 1) + mean
     x = x.clamp(0.0, 1.0) ** u(0.8, 1.25, b, 1, 1, 1)
-    blur = torch.rand(b, generator=gen) < 0.33
+    blur = torch.rand(b, generator=gen) < BLUR_SHARE
     if bool(blur.any()):
         sigma = u(0.4, 1.0, 1)
         t = torch.arange(-1, 2, dtype=torch.float32)
