@@ -4,7 +4,7 @@ On start it opens (and migrates) the trial database, marking runs whose writer d
 interrupted, starts the live viewers (viser for the 3D towers, rerun for traces and beliefs)
 when ``settings.viewers``, and the session and job managers. REST lives under ``/api/v1``
 (OpenAPI at ``/docs``), the dashboard at ``/``. On shutdown running jobs are cancelled (their
-runs close as cancelled), sessions closed, viewers and database closed.
+runs close as interrupted, "the lab stopped"), sessions, viewers and database close.
 """
 
 from __future__ import annotations
