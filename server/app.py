@@ -3,7 +3,7 @@
 On start it opens (and migrates) the trial database, marking runs whose writer died as
 interrupted, starts the live viewers (viser for the 3D towers, rerun for traces and beliefs)
 when ``settings.viewers``, and the session and job managers. REST lives under ``/api/v1``
-(OpenAPI at ``/docs``), the dashboard at ``/``. On shutdown running jobs are cancelled (their
+(OpenAPI at ``/docs``), the dashboard at ``/``. On shutdown running jobs stop (their
 runs close as interrupted, "the lab stopped"), sessions, viewers and database close.
 """
 
