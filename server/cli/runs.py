@@ -9,6 +9,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from jenga_core.store.param_filter import parse_param_filter
 from server.cli._common import command, group, json_flag, open_store, positive_int, report
 
 if TYPE_CHECKING:
@@ -43,14 +44,10 @@ def add_commands(sub: Any) -> None:
 
 
 def _parse_param(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    key, raw = text.split("=", 1)
     try:
-        value = json.loads(raw)
-    except json.JSONDecodeError:
-        value = raw
-    return key, value
+        return parse_param_filter(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from exc
 
 
 def _run_doc(info: RunInfo) -> dict[str, Any]:

@@ -17,9 +17,10 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse
 from pydantic import BeforeValidator, Field
 
-from jenga_core.experiments.play import mean_ci95
+from jenga_core.experiments.summary import mean_ci95
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
+from jenga_core.store.param_filter import parse_param_filter
 from jenga_core.store.store import StoreError, UnknownRunError
 from server.api.deps import StoreDep
 from server.api.routes.viewers import proxied_replay_url
@@ -59,14 +60,6 @@ ParamFilter = Annotated[str, Field(pattern=r"^[^=]+=", max_length=1000)]
 """``KEY=VALUE``: runs whose parameter KEY equals VALUE (read as JSON, else as a string)."""
 
 
-def _param(text: str) -> tuple[str, object]:
-    key, _, raw = text.partition("=")
-    try:
-        return key, json.loads(raw)
-    except json.JSONDecodeError:
-        return key, raw
-
-
 RunSort = Annotated[
     str,
     Field(
@@ -98,7 +91,7 @@ def list_runs(
     """Runs filtered by kind, status, parameter values (``config.max_pushes=8`` reads into a
     parameter) and creation time; newest first by default, or sorted by a column or a summary
     metric (``sort=summary.score_mean``; runs without it last). ``total`` counts every match."""
-    params = dict(_param(p) for p in param or [])
+    params = dict(parse_param_filter(p) for p in param or [])
     filters: dict[str, Any] = {"kind": kind, "status": status, "params": params, "since": since, "until": until}
     try:
         runs, total = store.runs_page(
@@ -128,7 +121,7 @@ def group_runs(
 ) -> RunGroups:
     """The matching runs grouped by one parameter's value: per group the runs, and the mean of a
     summary metric with its 95% interval (Student t; none under two runs)."""
-    params = dict(_param(p) for p in param or [])
+    params = dict(parse_param_filter(p) for p in param or [])
     try:
         runs = store.list_runs(kind=kind, status=status, params=params, limit=GROUP_LIMIT)
     except StoreError as exc:
