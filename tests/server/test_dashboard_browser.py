@@ -38,8 +38,9 @@ SETTLE_MS = 90_000
 """A new session's tower is built and settled (a few seconds; generous on a shared 2-core box)."""
 JOB_MS = 90_000
 """A 1-tower job of 3 pushes runs (seconds), the games model loads."""
-UI_MS = 15_000
-"""The page shows what the API answered."""
+UI_MS = 30_000
+"""The page shows what the API answered, or takes a click (the embedded viser draws with
+software WebGL in the same renderer: on a loaded 2-core box a click once waited over 15 s)."""
 
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="Debian's chromium is not installed (apt-get install chromium; the Makefile does)"
