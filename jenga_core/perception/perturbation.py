@@ -71,15 +71,15 @@ Not thread-safe: one estimator per session thread.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from jenga_core.perception.camera import Camera
 from jenga_core.perception.layout import Slot, cuboid_corners, nominal_slots, tower_height
+from jenga_core.perception.registration import Levels, Points, align, cast_rays, gray_frame, yaw_matrix
 from jenga_core.sim.blocks import BlockId, TowerSpec
-from jenga_core.sim.images import RGB_CHANNELS, RGB_NDIM
 from jenga_core.sim.tower import RADIUS_OF_GYRATION
 
 
@@ -209,36 +209,6 @@ class PerturbationEstimate:
     exclude: BlockId | None
 
 
-@dataclass(eq=False)
-class _Points:
-    """The templates' points, all blocks together (n,): the owning block (n,) int64, the 3D point
-    (n, 3) metres world frame, the reference pixel (n, 2) ``(u, v)``, and per image scale the
-    template grey level (n,) float32 of the blurred reference frame (the frame the block was
-    referenced in)."""
-
-    block: np.ndarray
-    world: np.ndarray
-    pixel: np.ndarray
-    template: dict[float, np.ndarray]
-    gradient: dict[float, np.ndarray]
-    min_gradient: float
-    levels: dict[tuple[float, bool], np.ndarray] = field(default_factory=dict)
-
-    def on_level(self, scale: float, edges: bool = True) -> np.ndarray:
-        """Indices of the points used at ``scale`` (cached): one pixel in ``1 / scale`` each way and,
-        with ``edges``, only those where the template's gradient reaches ``min_gradient`` (elsewhere
-        a face is flat and a small motion changes nothing)."""
-        key = (scale, edges)
-        if key not in self.levels:
-            stride = max(round(1.0 / scale), 1)
-            ui, vi = self.pixel[:, 0].astype(np.int64), self.pixel[:, 1].astype(np.int64)
-            on = (ui % stride == 0) & (vi % stride == 0)
-            if edges:
-                on &= self.gradient[scale] >= self.min_gradient
-            self.levels[key] = np.flatnonzero(on)
-        return self.levels[key]
-
-
 def top_slot_pose(
     spec: TowerSpec, block: BlockId, slot: tuple[int, int], origin: tuple[float, float] = (0.0, 0.0)
 ) -> tuple[np.ndarray, float]:
@@ -257,68 +227,6 @@ def top_slot_pose(
     even = layer % 2 == 0
     x, y = (0.0, off) if even else (off, 0.0)
     return np.array([origin[0] + x, origin[1] + y, z]), 0.0 if even else float(np.pi / 2)
-
-
-def _gray(image: np.ndarray, camera: Camera) -> np.ndarray:
-    """A camera frame as (H, W) float32 grey levels; a clear ValueError on the wrong shape."""
-    img = np.asarray(image)
-    if img.ndim == RGB_NDIM and img.shape[2] == RGB_CHANNELS:
-        shape_ok = img.shape[:2] == (camera.height, camera.width)
-    else:
-        shape_ok = img.shape == (camera.height, camera.width)
-    if not shape_ok:
-        raise ValueError(
-            f"a frame must be ({camera.height}, {camera.width}, 3) RGB or ({camera.height}, {camera.width}) grey, "
-            f"the camera's size; got {img.shape}"
-        )
-    if img.dtype != np.uint8:
-        raise ValueError(f"a frame must be uint8, got {img.dtype}")
-    if img.ndim == RGB_NDIM:
-        return np.asarray(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), dtype=np.float32)
-    return img.astype(np.float32)
-
-
-def _yaw_matrix(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def cast_rays(camera: Camera, pixels: np.ndarray, slots: list[Slot | None]) -> tuple[np.ndarray, np.ndarray]:
-    """Which box each pixel's ray hits first, and where.
-
-    ``pixels`` (n, 2) ``(u, v)``; ``slots`` the boxes (None: no box). Returns the index (n,) int64 of
-    the nearest box hit (-1: none) and the hit points (n, 3), metres world frame (NaN where none).
-    """
-    pix = np.asarray(pixels, dtype=float)
-    f = camera.focal
-    cx, cy = 0.5 * camera.width - 0.5, 0.5 * camera.height - 0.5
-    rays_cam = np.stack([(pix[:, 0] - cx) / f, -(pix[:, 1] - cy) / f, -np.ones(len(pix))], axis=1)
-    rays = rays_cam @ camera.rotation.T  # (n, 3) world directions
-    best_t = np.full(len(pix), np.inf)
-    best = np.full(len(pix), -1, dtype=np.int64)
-    for k, slot in enumerate(slots):
-        if slot is None:
-            continue
-        # only the pixels inside the box's projected bounding rectangle can hit it
-        uv = camera.project(cuboid_corners(slot.position[None, :], np.array([slot.yaw]), slot.dims)[0])
-        lo, hi = uv.min(axis=0) - 1.0, uv.max(axis=0) + 1.0
-        near = np.flatnonzero(np.all((pix >= lo) & (pix <= hi), axis=1))
-        if len(near) == 0:
-            continue
-        rot = _yaw_matrix(slot.yaw)
-        origin = (camera.position - slot.position) @ rot  # box frame
-        d = rays[near] @ rot
-        half = 0.5 * np.array([slot.dims.length, slot.dims.width, slot.dims.height])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (-half - origin) / d
-            t2 = (half - origin) / d
-        t_near = np.nanmax(np.minimum(t1, t2), axis=1)
-        t_far = np.nanmin(np.maximum(t1, t2), axis=1)
-        hit = (t_near <= t_far) & (t_near > 0) & (t_near < best_t[near])
-        best_t[near[hit]] = t_near[hit]
-        best[near[hit]] = k
-    points = camera.position + rays * np.where(best >= 0, best_t, np.nan)[:, None]
-    return best, points
 
 
 class PerturbationEstimator:
@@ -373,16 +281,17 @@ class PerturbationEstimator:
         sd = cfg.prior_tower_sd
         self._tower_prior = cfg.intensity_sd**2 * np.diag([1 / sd**2, 1 / sd**2, 1 / cfg.prior_tower_rotation_sd**2])
         self._scales = sorted({*cfg.levels, *([cfg.global_level] if cfg.global_level > 0 else [])})
-        gray = _gray(reference, camera)
+        gray = gray_frame(reference, camera)
         self._roi = self._region()
+        self._levels = Levels(self._roi, tuple(self._scales), cfg.blur_sigma, cfg.highpass_sigma)
         x0, y0, x1, y1 = self._roi
         us, vs = np.meshgrid(np.arange(x0, x1), np.arange(y0, y1))
         pixels = np.stack([us.ravel(), vs.ravel()], axis=1).astype(float)
         owner, world = cast_rays(camera, pixels, list(self.slots))
         keep = np.flatnonzero(owner >= 0)
         keep = keep[np.argsort(owner[keep], kind="stable")]
-        values, gradients = self._templates(gray, pixels[keep])
-        self._points = _Points(owner[keep], world[keep], pixels[keep], values, gradients, cfg.min_gradient)
+        values, gradients = self._levels.templates(gray, pixels[keep])
+        self._points = Points(owner[keep], world[keep], pixels[keep], values, gradients, cfg.min_gradient)
 
     # -- the game's events ---------------------------------------------------------------
     def gone(self, block: BlockId) -> None:
@@ -414,7 +323,7 @@ class PerturbationEstimator:
         where the robot put it): ``image`` (H, W, 3) uint8, a frame after it was laid, is its new
         reference, and it is estimated again from there."""
         self._check(block)
-        gray = _gray(image, self.camera)
+        gray = gray_frame(image, self.camera)
         i = block.index
         laid = Slot(block, np.asarray(position, dtype=float).copy(), float(yaw), self.slots[i].dims)
         boxes: list[Slot | None] = [None if k in self.absent else s for k, s in enumerate(self.slots)]
@@ -428,12 +337,12 @@ class PerturbationEstimator:
         pixels = np.stack([us.ravel(), vs.ravel()], axis=1).astype(float)
         owner, world = cast_rays(self.camera, pixels, boxes)
         mine = owner == i
-        new, new_gradient = self._templates(gray, pixels[mine])
+        new, new_gradient = self._levels.templates(gray, pixels[mine])
         old = self._points.block != i
         pts = self._points
         blocks = np.concatenate([pts.block[old], np.full(int(mine.sum()), i, dtype=np.int64)])
         order = np.argsort(blocks, kind="stable")
-        self._points = _Points(
+        self._points = Points(
             blocks[order],
             np.concatenate([pts.world[old], world[mine]])[order],
             np.concatenate([pts.pixel[old], pixels[mine]])[order],
@@ -461,7 +370,7 @@ class PerturbationEstimator:
         forward kinematics): the pixels it may cover are left out too."""
         if exclude is not None:
             self._check(exclude)
-        gray = _gray(image, self.camera)
+        gray = gray_frame(image, self.camera)
         cfg = self.config
         pts = self._points
         active = np.ones(self.n_blocks, bool)
@@ -476,7 +385,7 @@ class PerturbationEstimator:
         point_ok &= ~self._hidden
         if fingertip is not None:
             point_ok &= ~self._disc_mask(np.asarray(fingertip[0], dtype=float), float(fingertip[1]))
-        images = {s: self._level_images(gray, s) for s in self._scales}
+        images = {s: self._levels.images(gray, s) for s in self._scales}
         if cfg.global_level > 0 and cfg.global_iterations > 0:
             self.tower_motion = self._whole_tower(images, point_ok & ~self._offset_points())
         start = self._rigid(self.tower_motion) + self.offset
@@ -485,16 +394,20 @@ class PerturbationEstimator:
             index = pts.on_level(scale)
             index = index[point_ok[index]]
             last = k == len(cfg.levels) - 1
-            motion, weight = self._align(
+            motion, weight = align(
                 images[scale],
                 scale,
                 index,
+                camera=self.camera,
+                origin=self._roi[:2],
+                points=self._points,
                 groups=pts.block[index],
                 motion=motion,
                 mean=start,
                 prior=self._block_priors(),
                 centres=self.centres,
                 iterations=iters,
+                huber=cfg.huber,
                 tukey=cfg.tukey if last else 0.0,
             )
         seen = active & (weight >= cfg.min_weight)
@@ -528,45 +441,6 @@ class PerturbationEstimator:
         if u1 <= u0 or v1 <= v0:
             raise ValueError("the tower is not in the camera's image")
         return u0, v0, u1, v1
-
-    def _level_images(self, gray: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The region of ``gray`` at ``scale``, blurred (float32), and its gradients per level pixel."""
-        x0, y0, x1, y1 = self._roi
-        crop = gray[y0:y1, x0:x1]
-        if scale != 1.0:
-            size = (max(round(crop.shape[1] * scale), 1), max(round(crop.shape[0] * scale), 1))
-            crop = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
-        img = cv2.GaussianBlur(crop, (0, 0), self.config.blur_sigma)
-        if self.config.highpass_sigma > 0:
-            img = img - cv2.GaussianBlur(crop, (0, 0), self.config.highpass_sigma)
-        gx = cv2.Scharr(img, cv2.CV_32F, 1, 0, scale=1.0 / 32.0)
-        gy = cv2.Scharr(img, cv2.CV_32F, 0, 1, scale=1.0 / 32.0)
-        return img, gx, gy
-
-    def _maps(self, u: np.ndarray, v: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
-        """Image pixels ``u``, ``v`` (n,) -> a level's region coordinates as float32 maps (1, n)."""
-        x0, y0 = self._roi[:2]
-        mu = ((u - x0 + 0.5) * scale - 0.5).astype(np.float32)[None, :]
-        mv = ((v - y0 + 0.5) * scale - 0.5).astype(np.float32)[None, :]
-        return mu, mv
-
-    def _templates(
-        self, gray: np.ndarray, pixels: np.ndarray
-    ) -> tuple[dict[float, np.ndarray], dict[float, np.ndarray]]:
-        """Per scale, the band-passed grey levels (n,) float32 of ``gray`` at ``pixels`` (n, 2) and
-        their gradient magnitudes (n,) (grey levels per level pixel)."""
-        values, gradients = {}, {}
-        if len(pixels) == 0:  # e.g. a block laid where the camera cannot see it
-            empty = np.zeros(0, dtype=np.float32)
-            return dict.fromkeys(self._scales, empty), dict.fromkeys(self._scales, empty)
-        for scale in self._scales:
-            img, gx, gy = self._level_images(gray, scale)
-            mu, mv = self._maps(pixels[:, 0], pixels[:, 1], scale)
-            values[scale] = np.asarray(cv2.remap(img, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0])
-            gu = cv2.remap(gx, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
-            gv = cv2.remap(gy, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
-            gradients[scale] = np.asarray(np.hypot(gu, gv))
-        return values, gradients
 
     def _sweep_mask(self, block: BlockId) -> np.ndarray:
         """(n_points,) bool: points whose reference pixel is in the image of ``block``'s slot swept
@@ -637,7 +511,7 @@ class PerturbationEstimator:
     def _rigid(self, tower: np.ndarray) -> np.ndarray:
         """Each block's ``(dx, dy, dyaw)`` (n_blocks, 3) when the whole tower moves rigidly by
         ``tower`` (3,) ``(dx, dy, dyaw)`` about :attr:`centre`."""
-        rot = _yaw_matrix(float(tower[2]))
+        rot = yaw_matrix(float(tower[2]))
         shifted = (self.centres - self.centre) @ rot.T + self.centre + [tower[0], tower[1], 0.0]
         return np.column_stack([(shifted - self.centres)[:, :2], np.full(self.n_blocks, tower[2])])
 
@@ -656,142 +530,20 @@ class PerturbationEstimator:
             index = index[point_ok[index]]
             if len(index) == 0 or iterations == 0:
                 continue
-            fit, _ = self._align(
+            fit, _ = align(
                 images[scale],
                 scale,
                 index,
+                camera=self.camera,
+                origin=self._roi[:2],
+                points=self._points,
                 groups=np.zeros(len(index), np.int64),
                 motion=xi[None, :],
                 mean=np.zeros((1, 3)),
                 prior=self._tower_prior[None, :, :],
                 centres=self.centre[None, :],
                 iterations=iterations,
+                huber=cfg.huber,
             )
             xi = np.asarray(fit[0])
         return xi
-
-    def _align(
-        self,
-        images: tuple[np.ndarray, np.ndarray, np.ndarray],
-        scale: float,
-        index: np.ndarray,
-        *,
-        groups: np.ndarray,
-        motion: np.ndarray,
-        mean: np.ndarray,
-        prior: np.ndarray,
-        centres: np.ndarray,
-        iterations: int,
-        tukey: float = 0.0,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Gauss-Newton on every group's planar motion at once, at image ``scale``.
-
-        The points ``index`` (m,) belong to groups ``groups`` (m,); ``motion`` (g, 3) the groups'
-        starting ``(dx, dy, dyaw)``, ``mean`` (g, 3) their prior's mean and
-        ``prior`` (g, 3, 3) its precision times the grey-level variance,
-        ``centres`` (g, 3) what they turn about. Returns the motions
-        (g, 3) and each group's total Huber weight (g,) in full-resolution pixels. ``tukey`` > 0 weighs
-        with Tukey's biweight of that scale instead (a residual past it has no weight at all)."""
-        xi = np.array(motion, dtype=float)
-        weight_sum = np.zeros(len(motion))
-        if len(index) == 0:
-            return xi, weight_sum
-        rel = self._points.world[index] - centres[groups]
-        system = _Linearised(
-            self.camera,
-            self._roi[:2],
-            images,
-            scale,
-            template=self._points.template[scale][index],
-            rel=rel,
-            groups=groups,
-        )
-        robust = (tukey, True) if tukey > 0 else (self.config.huber, False)
-        for _ in range(iterations):
-            sums = system.sums(xi, centres, *robust)
-            hess = sums[:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(len(xi), 3, 3) + prior
-            grad = sums[:, 6:9] + np.einsum("gi,gij->gj", xi - mean, prior)
-            xi = xi - np.linalg.solve(hess, grad[:, :, None])[:, :, 0]
-            weight_sum = sums[:, 9] / scale**2
-        return xi, weight_sum
-
-
-class _Linearised:
-    """The grey-level residuals of a set of points under their groups' planar motions, and their
-    Gauss-Newton normal equations, at one image level.
-
-    ``rel`` (m, 3): each point's offset from its group's centre at the reference, metres world frame;
-    ``groups`` (m,) sorted; ``template`` (m,) the reference grey levels; ``images`` the level's
-    band-passed image and gradients; ``origin`` the region's top-left pixel ``(u0, v0)``.
-    """
-
-    def __init__(
-        self,
-        camera: Camera,
-        origin: tuple[int, int],
-        images: tuple[np.ndarray, np.ndarray, np.ndarray],
-        scale: float,
-        *,
-        template: np.ndarray,
-        rel: np.ndarray,
-        groups: np.ndarray,
-    ) -> None:
-        self.camera, self.origin, self.images, self.scale = camera, origin, images, scale
-        self.template, self.groups = template, groups
-        rot = camera.rotation
-        # camera-frame point = base[group] + cos(yaw) pa + sin(yaw) pb + pz (Rz(yaw) rel, then to
-        # camera axes), component by component in float32 (per-point arrays are the cost here)
-        self.pa = (rel[:, :1] * rot[0] + rel[:, 1:2] * rot[1]).T.astype(np.float32)
-        self.pb = (rel[:, :1] * rot[1] - rel[:, 1:2] * rot[0]).T.astype(np.float32)
-        self.pz = (rel[:, 2:3] * rot[2]).T.astype(np.float32)
-        n_groups = int(groups.max()) + 1
-        # groups are sorted (points are stored block by block): sums are reductions over runs
-        starts = np.searchsorted(groups, np.arange(n_groups))
-        self.empty = np.diff(np.append(starts, len(groups))) == 0
-        self.starts = np.minimum(starts, len(groups) - 1)
-        self.cols = np.empty((len(groups), 10), np.float32)
-
-    def sums(self, xi: np.ndarray, centres: np.ndarray, scale_r: float, redescending: bool) -> np.ndarray:
-        """Per group (g, 10): the 6 entries of J^T W J (xx, xy, xt, yy, yt, tt), J^T W r (3) and the
-        total weight, at motions ``xi`` (g, 3) about ``centres`` (g, 3); weights Huber of threshold
-        ``scale_r``, or with ``redescending`` Tukey's biweight of that scale."""
-        cam, g, scale = self.camera, self.groups, self.scale
-        rot, f = cam.rotation, cam.focal
-        img, gx, gy = self.images
-        h, w = img.shape
-        n = len(xi)
-        base = ((centres[:n] + np.column_stack([xi[:, :2], np.zeros(n)]) - cam.position) @ rot).astype(np.float32)
-        c = np.cos(xi[:, 2]).astype(np.float32)[g]
-        sn = np.sin(xi[:, 2]).astype(np.float32)[g]
-        pa, pb, pz = self.pa, self.pb, self.pz
-        px, py, pzc = (base[g, k] + c * pa[k] + sn * pb[k] + pz[k] for k in range(3))
-        zinv = -1.0 / pzc
-        u0, v0 = self.origin
-        mu = ((0.5 * cam.width - 0.5 + f * px * zinv - u0 + 0.5) * scale - 0.5).astype(np.float32)[None, :]
-        mv = ((0.5 * cam.height - 0.5 - f * py * zinv - v0 + 0.5) * scale - 0.5).astype(np.float32)[None, :]
-        inside = (mu[0] >= 0) & (mu[0] <= w - 1) & (mv[0] >= 0) & (mv[0] <= h - 1)
-        val = cv2.remap(img, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
-        gu = cv2.remap(gx, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0] * scale
-        gv = cv2.remap(gy, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0] * scale
-        # the grey level's derivative by the camera-frame point (z backwards), then by the motion
-        fz = f * zinv
-        dx, dy, dz = gu * fz, -gv * fz, (gu * px - gv * py) * fz * zinv
-        j0 = dx * rot[0, 0] + dy * rot[0, 1] + dz * rot[0, 2]
-        j1 = dx * rot[1, 0] + dy * rot[1, 1] + dz * rot[1, 2]
-        j2 = dx * (c * pb[0] - sn * pa[0]) + dy * (c * pb[1] - sn * pa[1]) + dz * (c * pb[2] - sn * pa[2])
-        res = val - self.template
-        mag = np.abs(res)
-        if redescending:
-            wts = np.where(mag < scale_r, (1.0 - (mag / scale_r) ** 2) ** 2, 0.0) * inside
-        else:
-            wts = np.where(mag <= scale_r, 1.0, scale_r / np.maximum(mag, 1e-9)) * inside
-        wj0, wj1, wj2 = wts * j0, wts * j1, wts * j2
-        cols = self.cols
-        for k, col in enumerate((wj0 * j0, wj0 * j1, wj0 * j2, wj1 * j1, wj1 * j2, wj2 * j2)):
-            cols[:, k] = col
-        cols[:, 6], cols[:, 7], cols[:, 8], cols[:, 9] = wj0 * res, wj1 * res, wj2 * res, wts
-        sums = np.zeros((n, 10))
-        reduced = np.add.reduceat(cols, self.starts, axis=0).astype(float)
-        reduced[self.empty] = 0.0
-        sums[: len(reduced)] = reduced
-        return sums
