@@ -26,7 +26,8 @@ from jenga_core.files import DiskUnavailable
 from jenga_core.inference.belief import ConceptInference
 from jenga_core.inference.exact import ExactInference
 from jenga_core.models.hma import HMAModel
-from jenga_core.store.store import StoreError, TrialStore, UnknownRunError
+from jenga_core.store.errors import StoreError, UnknownRunError
+from jenga_core.store.store import TrialStore
 from server.access import TokenGate
 from server.api.errors import VALIDATION_RESPONSE, error_body, install_error_handlers
 from server.api.routes import jobs as jobs_routes

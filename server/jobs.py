@@ -30,8 +30,9 @@ from jenga_core.primitives.records import StateIndex
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store import schema as db
 from jenga_core.store.cancelled import RunCancelled
+from jenga_core.store.errors import StoreError
 from jenga_core.store.schema import SessionKind
-from jenga_core.store.store import StoreError, TrialStore
+from jenga_core.store.store import TrialStore
 from server.live.events import LiveSink, SampleEvent
 from server.ops.memory import release_freed_memory
 from server.sessions import Session

@@ -19,8 +19,9 @@ from jenga_core.models.hma import (
     train_hma,
 )
 from jenga_core.models.transitions import TransitionSet
+from jenga_core.store.errors import StoreError
 from jenga_core.store.schema import RunKind, RunStatus, SessionKind, StepKind
-from jenga_core.store.store import StoreError, TrialStore
+from jenga_core.store.store import TrialStore
 
 MODEL_ARTIFACTS = (("hma/concepts", CONCEPTS_FILE), ("hma/dynamics", DYNAMICS_FILE), ("hma/manifest", MANIFEST_FILE))
 """The artifact kinds of a trained model and their files in its folder."""

@@ -1,220 +1,64 @@
 """The store API: write runs as they happen, read them back as arrays, frames or Parquet.
 
 One writer path: every write of a :class:`TrialStore` goes through one lock and one short
-transaction, and SQLite runs in WAL mode with a busy timeout, so concurrent sessions queue
-instead of failing. Each push is committed together with its samples: a crash loses at most
-the push in flight. Bad input raises :class:`StoreError` before anything is written.
+transaction (:mod:`jenga_core.store.writing`), and SQLite runs in WAL mode with a busy timeout,
+so concurrent sessions queue instead of failing. Each push is committed together with its
+samples: a crash loses at most the push in flight. Bad input raises :class:`StoreError`
+(:mod:`jenga_core.store.errors`) before anything is written. What reads return lives in
+:mod:`jenga_core.store.run_info` and :mod:`jenga_core.store.samples`, the run-list query in
+:mod:`jenga_core.store.run_query`.
 """
 
 from __future__ import annotations
 
 import datetime as dt
-import enum
-import gc
 import hashlib
 import json
 import math
 import os
 import socket
-import sqlite3
-import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import Engine, and_, bindparam, delete, func, insert, literal_column, select, update
-from sqlalchemy.exc import OperationalError
+from sqlalchemy import Engine, delete, func, select, update
 from sqlalchemy.orm import Session
 
-from jenga_core.files import DiskUnavailable
-from jenga_core.primitives.records import (
-    ACTION_DIM,
-    ACTION_FIELDS,
-    BATCH_NDIM,
-    STATE_DIM,
-    STATE_FIELDS,
-    ExtractionEnd,
-    ExtractionRecord,
-    PushEnd,
-    PushRecord,
-)
+from jenga_core.primitives.records import BATCH_NDIM, ExtractionRecord, PushRecord
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.cancelled import RunCancelled
 from jenga_core.store.engine import checkpoint, current_revision, head_revision, make_engine, upgrade
+from jenga_core.store.errors import RunInUseError, StoreError, StoreUnavailable, UnknownRunError
 from jenga_core.store.leaves import leaves
-from jenga_core.store.summaries import document_summary, recorded_summaries
+from jenga_core.store.results import plain, refresh_summary
+from jenga_core.store.run_info import (
+    PushBeliefs,
+    RunInfo,
+    TowerOutcome,
+    push_beliefs,
+    run_info,
+    run_params,
+    run_summaries,
+    tower_outcomes,
+)
+from jenga_core.store.run_query import count_query, page_query, param_text, run_conditions
+from jenga_core.store.samples import F8, SampleArrays, pack_samples, read_samples, samples_frame, write_parquet
+from jenga_core.store.writing import PushWriter, WriteLock
 
-_F8 = np.dtype("<f8")
-SAMPLE_VECTORS: dict[str, int] = {
-    "state": STATE_DIM,
-    "action": ACTION_DIM,
-    "next_state": STATE_DIM,
-    "block_pose": 4,
-    "finger_position": 3,
-    "wrist_force": 3,
-}
-"""Each stored sample vector and its length, in the order they lie in a sample's blob."""
-SAMPLE_WIDTH = sum(SAMPLE_VECTORS.values())
-SHOWN_DEPENDENTS = 20
-"""Most dependent runs a :class:`RunInUseError` names (the rest are "..."), a count."""
 PROBABILITY_TOLERANCE = 1e-6
 """How far from one a stored belief's probabilities may sum (absolute, dimensionless)."""
 
-
-class StoreError(ValueError):
-    """Bad input to the store: nothing was written."""
-
-
-class StoreUnavailable(DiskUnavailable, StoreError):  # noqa: N818 - reads as the state of the store
-    """The database refuses writes (its disk is full, or it is read-only): the write that met
-    it left nothing behind (its transaction rolled back); what was committed before stands."""
-
-
-_UNAVAILABLE = ("database or disk is full", "disk is full", "no space left", "readonly", "read-only", "disk i/o error")
-
-
-def _unavailable(exc: BaseException) -> bool:
-    text = str(exc).lower()
-    return isinstance(exc, OperationalError | sqlite3.OperationalError) and any(m in text for m in _UNAVAILABLE)
-
-
-class _WriteLock:
-    """One writer at a time; a write the database refuses (disk full, read-only) comes out as
-    :class:`StoreUnavailable` with what to do, instead of the driver's error."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-
-    def __enter__(self) -> None:
-        self._lock.acquire()
-
-    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: object) -> None:
-        self._lock.release()
-        if exc is not None and _unavailable(exc):
-            reason = str(getattr(exc, "orig", exc))
-            raise StoreUnavailable(
-                f"the trial database cannot be written ({reason}): free disk space or make it writable;"
-                " nothing of this write was kept, everything before it is"
-            ) from exc
-
-
-class UnknownRunError(StoreError, LookupError):
-    pass
-
-
-class RunInUseError(StoreError):
-    """A run that other runs depend on was asked to be deleted without ``force``."""
-
-    def __init__(self, run_id: int, dependents: list[int]) -> None:
-        more = " ..." if len(dependents) > SHOWN_DEPENDENTS else ""
-        shown = ", ".join(str(d) for d in dependents[:SHOWN_DEPENDENTS]) + more
-        super().__init__(f"run {run_id} is used by runs {shown}: delete with force to delete it anyway")
-        self.run_id = run_id
-        self.dependents = dependents
-
+__all__ = ["RunInUseError", "RunInfo", "StoreError", "StoreUnavailable", "TrialStore", "UnknownRunError"]
+"""What callers import from here: the store, and the errors and run record its methods raise
+and return (defined in :mod:`jenga_core.store.errors` and :mod:`jenga_core.store.run_info`)."""
 
 DEPENDENCY_PARAMS = ("model_run", "exploration_runs", "evaluation_run", "pool_run")
 """Parameters that name the runs a run depends on."""
-
-RUN_SORTS = ("id", "kind", "status", "created_at", "ended_at")
-"""Run columns :meth:`TrialStore.list_runs` sorts by (besides ``summary.<key>``)."""
-SUMMARY_PREFIX = "summary."
-
-
-@dataclass(frozen=True)
-class TowerOutcome:
-    """One tower of a run: its pushes and extractions in order (records without samples)."""
-
-    tower_id: int
-    pushes: tuple[PushRecord, ...]
-    extractions: tuple[ExtractionRecord, ...]
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    id: int
-    experiment: str
-    kind: db.RunKind
-    status: db.RunStatus
-    session: db.SessionKind
-    seed: int | None
-    code_version: str
-    created_at: dt.datetime
-    started_at: dt.datetime | None
-    ended_at: dt.datetime | None
-    params: dict[str, Any]
-    error: str | None
-    summary: dict[str, float] = field(default_factory=dict)
-    """The run's summary metrics (:mod:`jenga_core.store.summaries`)."""
-    result: dict[str, Any] | None = None
-    """What the run found (its result document); read by :meth:`TrialStore.get_run` only."""
-
-
-@dataclass(frozen=True)
-class PushBeliefs:
-    """The belief over ``concepts`` after each listed ``steps`` of one push:
-    ``probabilities`` (len(steps), len(concepts)), rows summing to one."""
-
-    push_id: int
-    layer: int
-    position: int
-    end: str
-    concepts: tuple[str, ...]
-    steps: list[int]
-    probabilities: list[list[float]]
-
-
-@dataclass(frozen=True)
-class SampleArrays:
-    """Samples as arrays, one row per sample: ``state`` (n, 9), ``action`` (n, 3),
-    ``next_state`` (n, 9), ``block_pose`` (n, 4), ``finger_position`` (n, 3), ``wrist_force``
-    (n, 3), and ``run_id``, ``push_id``, ``step``, ``time`` (n,)."""
-
-    run_id: np.ndarray
-    push_id: np.ndarray
-    step: np.ndarray
-    time: np.ndarray
-    state: np.ndarray
-    action: np.ndarray
-    next_state: np.ndarray
-    block_pose: np.ndarray
-    finger_position: np.ndarray
-    wrist_force: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.step)
-
-
-def _pack_samples(record: PushRecord) -> list[bytes]:
-    """Validate every sample's vectors; one float64 blob per sample (``SAMPLE_VECTORS`` order)."""
-    n = len(record.samples)
-    if n == 0:
-        return []
-    blocks = []
-    for name, width in SAMPLE_VECTORS.items():
-        try:
-            block = np.asarray([getattr(x, name) for x in record.samples], dtype=_F8)
-        except ValueError:
-            block = np.zeros((0, 0))
-        if block.shape != (n, width):
-            k, shape = next(
-                (k, np.shape(getattr(x, name)))
-                for k, x in enumerate(record.samples)
-                if np.shape(getattr(x, name)) != (width,)
-            )
-            raise StoreError(f"sample {k}: {name} must have shape ({width},), got {shape}")
-        if not np.isfinite(block).all():
-            k = int(np.flatnonzero(~np.isfinite(block).all(axis=1))[0])
-            raise StoreError(f"sample {k}: {name} has a non-finite value: {block[k].tolist()}")
-        blocks.append(block)
-    raw = np.hstack(blocks).tobytes()
-    size = SAMPLE_WIDTH * _F8.itemsize
-    return [raw[i * size : (i + 1) * size] for i in range(n)]
 
 
 def _sha256(path: Path) -> str:
@@ -223,47 +67,6 @@ def _sha256(path: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
-
-
-def _plain(value: Any) -> Any:
-    """``value`` as plain JSON: NumPy numbers as numbers, NaN and infinities as null (JSON has
-    none), tuples as lists, paths and enums as strings."""
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple | np.ndarray):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if value is None or isinstance(value, bool | int | str):
-        return value
-    if isinstance(value, Path | enum.Enum):
-        return str(value.value if isinstance(value, enum.Enum) else value)
-    raise StoreError(f"a result holds {type(value).__name__} {value!r}, which is not JSON")
-
-
-def _ordering(sort: str | None, descending: bool, newest_first: bool) -> list[Any]:
-    """ORDER BY clauses of :meth:`TrialStore.list_runs` (see there); runs without the sorted
-    value come last, ties by id."""
-    if sort is None:
-        order = db.Run.created_at.desc() if newest_first else db.Run.created_at.asc()
-        return [order, db.Run.id.desc() if newest_first else db.Run.id.asc()]
-    if sort.startswith(SUMMARY_PREFIX):
-        column: Any = db.RunSummary.value  # joined by list_runs
-    elif sort in RUN_SORTS:
-        column = getattr(db.Run, sort)
-    else:
-        raise StoreError(f"runs sort by one of {', '.join(RUN_SORTS)} or summary.<key>, got {sort!r}")
-    tie = db.Run.id.desc() if descending else db.Run.id.asc()
-    return [column.is_(None), column.desc() if descending else column.asc(), tie]
-
-
-def _param_text(value: Any) -> str:
-    try:
-        return json.dumps(value, sort_keys=True, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise StoreError(f"parameter value {value!r} is not JSON: {exc}") from exc
 
 
 def _process_alive(pid: int) -> bool:
@@ -281,23 +84,8 @@ class TrialStore:
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
-        self._write = _WriteLock()
-        # The hot path (a push and its samples) runs pre-compiled statements through the
-        # driver: SQLAlchemy's per-row parameter processing cost more than SQLite's insert.
-        self._sample_cols = ["run_id", "push_id", "step", "time", "data"]
-        self._push_cols = [c.name for c in db.Push.__table__.c if c.name != "id"]
-        self._sample_insert = self._compile(insert(db.Sample), self._sample_cols)
-        push_insert = insert(db.Push).returning(db.Push.id)
-        self._push_insert = self._compile(push_insert, self._push_cols)
-        self._status_select = str(
-            select(db.Run.__table__.c.status)
-            .where(db.Run.__table__.c.id == bindparam("id"))
-            .compile(dialect=engine.dialect)
-        )
-        self._processors: dict[str, Any] = {}
-        for c in self._push_cols:
-            self._processors[c] = db.Push.__table__.c[c].type.bind_processor(engine.dialect)
-        self._positional = engine.dialect.paramstyle in ("qmark", "format", "numeric")
+        self._write = WriteLock()
+        self._pushes = PushWriter(engine)
 
     @classmethod
     def open(cls, url: str, *, recover: bool = True) -> TrialStore:
@@ -326,7 +114,7 @@ class TrialStore:
         code_version: str = "unknown",
     ) -> int:
         """Create a run in status ``running``; returns its id."""
-        texts = {str(k): _param_text(v) for k, v in params.items()}
+        texts = {str(k): param_text(v) for k, v in params.items()}
         now = db.utcnow()
         with self._write, Session(self.engine) as s, s.begin():
             exp = s.scalar(select(db.Experiment).where(db.Experiment.name == experiment))
@@ -368,7 +156,7 @@ class TrialStore:
 
     def log_params(self, run_id: int, params: Mapping[str, Any]) -> None:
         """Add parameters; a parameter already written may not change."""
-        texts = {str(k): _param_text(v) for k, v in params.items()}
+        texts = {str(k): param_text(v) for k, v in params.items()}
         with self._write, Session(self.engine) as s, s.begin():
             self._require_run(s, run_id)
             existing = {p.key: p.value for p in s.scalars(select(db.Param).where(db.Param.run_id == run_id))}
@@ -390,7 +178,7 @@ class TrialStore:
             run.error = error
             s.flush()
             kept = s.get(db.RunResult, run_id)
-            self._refresh_summary(s, run_id, None if kept is None else kept.document)
+            refresh_summary(s, run_id, None if kept is None else kept.document)
         # folding the log back is housekeeping: a disk too full for it leaves the log (a later
         # checkpoint folds it), the run is closed either way
         with suppress(StoreUnavailable), self._write:
@@ -453,7 +241,7 @@ class TrialStore:
 
     def append_push(self, run_id: int, tower_id: int, ordinal: int, record: PushRecord) -> int:
         """Write a push and all its samples in one transaction; returns the push's id."""
-        blobs = _pack_samples(record)
+        blobs = pack_samples(record)
         for name in ("displacement", "max_force", "perturbation"):
             if not math.isfinite(getattr(record, name)):
                 raise StoreError(f"push {name} is not finite: {getattr(record, name)}")
@@ -470,25 +258,8 @@ class TrialStore:
             "n_samples": len(blobs),
             "created_at": db.utcnow(),
         }
-        with self._write, self._driver_transaction() as cur:
-            cur.execute(self._status_select, (run_id,) if self._positional else {"id": run_id})
-            found = cur.fetchone()
-            if found is None:
-                raise UnknownRunError(f"no run with id {run_id}")
-            if found[0] != db.RunStatus.RUNNING.value:
-                raise StoreError(f"run {run_id} is {found[0]}; only a running run takes new records")
-            cur.execute(self._push_insert, self._bind(push_row, self._push_cols))
-            push_id = int(cur.fetchone()[0])
-            if blobs:
-                # Plain ints, floats and bytes need no type processing on any driver.
-                rows: list[Any] = [
-                    (run_id, push_id, int(x.step), float(x.time), blob)
-                    for x, blob in zip(record.samples, blobs, strict=True)
-                ]
-                if not self._positional:
-                    rows = [dict(zip(self._sample_cols, r, strict=True)) for r in rows]
-                cur.executemany(self._sample_insert, rows)
-            return push_id
+        with self._write:
+            return self._pushes.write(push_row, record, blobs)
 
     def append_extraction(self, run_id: int, tower_id: int, push_id: int | None, record: ExtractionRecord) -> int:
         with self._write, Session(self.engine) as s, s.begin():
@@ -618,7 +389,7 @@ class TrialStore:
         self, run_id: int, concepts: Sequence[str], probabilities: np.ndarray, sample_id: int | None = None
     ) -> int:
         """A belief over named concepts at one sample; probabilities must sum to one."""
-        p = np.asarray(probabilities, dtype=_F8)
+        p = np.asarray(probabilities, dtype=F8)
         if (
             p.shape != (len(concepts),)
             or not np.all(np.isfinite(p))
@@ -642,7 +413,7 @@ class TrialStore:
     ) -> None:
         """Beliefs at many samples in one transaction: ``probabilities`` (n, k) rows summing to one,
         ``sample_ids`` (n,)."""
-        p = np.asarray(probabilities, dtype=_F8)
+        p = np.asarray(probabilities, dtype=F8)
         if p.ndim != BATCH_NDIM or p.shape[1] != len(concepts) or len(p) != len(sample_ids):
             raise StoreError(f"beliefs must be ({len(sample_ids)}, {len(concepts)}), got {p.shape}")
         if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(np.abs(p.sum(axis=1) - 1) > PROBABILITY_TOLERANCE):
@@ -659,29 +430,14 @@ class TrialStore:
     def push_beliefs(self, run_id: int) -> list[PushBeliefs]:
         """The beliefs recorded along each push of the run (the paper's Fig. 5 for every push),
         pushes in recorded order; pushes without beliefs are left out."""
-        q = (
-            select(db.Push.id, db.Push.layer, db.Push.position, db.Push.end, db.Sample.step, db.Belief)
-            .join(db.Sample, db.Sample.id == db.Belief.sample_id)
-            .join(db.Push, db.Push.id == db.Sample.push_id)
-            .where(db.Belief.run_id == run_id)
-            .order_by(db.Push.id, db.Sample.step, db.Belief.id)
-        )
-        found: dict[int, PushBeliefs] = {}
         with Session(self.engine) as s:
             self._require_run(s, run_id)
-            for push_id, layer, position, end, step, belief in s.execute(q):
-                entry = found.get(push_id)
-                if entry is None:
-                    names = tuple(str(n) for n in belief.concepts.get("names", []))
-                    entry = found[push_id] = PushBeliefs(push_id, layer, position, end, names, [], [])
-                entry.steps.append(int(step))
-                entry.probabilities.append(np.frombuffer(belief.probabilities, dtype=_F8).tolist())
-        return list(found.values())
+            return push_beliefs(s, run_id)
 
     def get_run(self, run_id: int) -> RunInfo:
         """The run, with its summary and its result document."""
         with Session(self.engine) as s:
-            info = self._info(s, self._require_run(s, run_id))
+            info = run_info(s, self._require_run(s, run_id))
             row = s.get(db.RunResult, run_id)
             return replace(info, result=None if row is None else dict(row.document))
 
@@ -689,7 +445,7 @@ class TrialStore:
         """Keep ``document`` as what run ``run_id`` found (replacing what was kept) and refresh
         its summary: the numbers its rows give, and the numbers at the top of ``document``.
         Written as a run goes and at its end, so the result outlasts the lab that ran it."""
-        doc = _plain(dict(document))
+        doc = plain(dict(document))
         with self._write, Session(self.engine) as s, s.begin():
             self._require_run(s, run_id)
             row = s.get(db.RunResult, run_id)
@@ -697,15 +453,7 @@ class TrialStore:
                 s.add(db.RunResult(run_id=run_id, document=doc))
             else:
                 row.document, row.updated_at = doc, db.utcnow()
-            self._refresh_summary(s, run_id, doc)
-
-    def _refresh_summary(self, s: Session, run_id: int, document: Mapping[str, Any] | None) -> None:
-        summary = recorded_summaries(s.connection(), [run_id]).get(run_id, {})
-        if document is not None:
-            summary |= document_summary(document)
-        s.execute(delete(db.RunSummary).where(db.RunSummary.run_id == run_id))
-        if summary:
-            s.execute(insert(db.RunSummary), [{"run_id": run_id, "key": k, "value": v} for k, v in summary.items()])
+            refresh_summary(s, run_id, doc)
 
     def summary_keys(self, kind: db.RunKind | None = None) -> list[str]:
         """The summary metrics any run (of ``kind``) has, sorted: the columns the runs table offers."""
@@ -714,14 +462,6 @@ class TrialStore:
             q = q.join(db.Run, db.Run.id == db.RunSummary.run_id).where(db.Run.kind == db.RunKind(kind))
         with Session(self.engine) as s:
             return [str(k) for k in s.scalars(q)]
-
-    def _summaries(self, s: Session, run_ids: Sequence[int]) -> dict[int, dict[str, float]]:
-        out: dict[int, dict[str, float]] = {}
-        if run_ids:
-            q = select(db.RunSummary.run_id, db.RunSummary.key, db.RunSummary.value)
-            for run_id, key, value in s.execute(q.where(db.RunSummary.run_id.in_(list(run_ids)))):
-                out.setdefault(int(run_id), {})[str(key)] = float(value)
-        return out
 
     def list_runs(
         self,
@@ -776,28 +516,19 @@ class TrialStore:
         """:meth:`list_runs`, and (with ``count``) how many runs match over all pages."""
         if limit < 1 or offset < 0:
             raise StoreError(f"limit must be >= 1 and offset >= 0, got {limit} and {offset}")
-        q = select(db.Run)
-        if sort is not None and sort.startswith(SUMMARY_PREFIX):
-            # an outer join on the summary's key: one pass over its index, not a lookup a run
-            on = and_(db.RunSummary.run_id == db.Run.id, db.RunSummary.key == sort.removeprefix(SUMMARY_PREFIX))
-            q = q.outerjoin(db.RunSummary, on)
-        conds = self._run_conditions(kind, status, params, since, until)
-        if conds:
-            q = q.where(and_(*conds))
-        q = q.order_by(*_ordering(sort, descending, newest_first))
-        q = q.limit(limit).offset(offset)
+        conds = run_conditions(kind, status, params, since, until)
+        q = page_query(conds, sort=sort, descending=descending, newest_first=newest_first, limit=limit, offset=offset)
         with Session(self.engine) as s:
             runs = list(s.scalars(q))
             ids = [r.id for r in runs]
-            params_by_run = self._params(s, ids)
-            summaries = self._summaries(s, ids)
+            params_by_run = run_params(s, ids)
+            summaries = run_summaries(s, ids)
             names = {int(i): str(n) for i, n in s.execute(select(db.Experiment.id, db.Experiment.name))}
-            infos = [self._info(s, r, params_by_run.get(r.id, {}), names, summaries.get(r.id, {})) for r in runs]
+            infos = [run_info(s, r, params_by_run.get(r.id, {}), names, summaries.get(r.id, {})) for r in runs]
         total = None
         if count:
             with Session(self.engine) as s:
-                counted = select(func.count()).select_from(db.Run)
-                total = int(s.scalar(counted.where(and_(*conds)) if conds else counted) or 0)
+                total = int(s.scalar(count_query(conds)) or 0)
         return infos, total
 
     def count_runs(
@@ -810,38 +541,9 @@ class TrialStore:
         until: dt.datetime | None = None,
     ) -> int:
         """How many runs :meth:`list_runs` would page through with these filters."""
-        q = select(func.count()).select_from(db.Run)
-        conds = self._run_conditions(kind, status, params, since, until)
-        if conds:
-            q = q.where(and_(*conds))
+        conds = run_conditions(kind, status, params, since, until)
         with Session(self.engine) as s:
-            return int(s.scalar(q) or 0)
-
-    def _run_conditions(
-        self,
-        kind: db.RunKind | None,
-        status: db.RunStatus | None,
-        params: Mapping[str, Any] | None,
-        since: dt.datetime | None,
-        until: dt.datetime | None,
-    ) -> list[Any]:
-        conds: list[Any] = []
-        if kind is not None:
-            conds.append(db.Run.kind == db.RunKind(kind))
-        if status is not None:
-            conds.append(db.Run.status == db.RunStatus(status))
-        if since is not None:
-            conds.append(db.Run.created_at >= since)
-        if until is not None:
-            conds.append(db.Run.created_at < until)
-        for key, value in (params or {}).items():
-            text = _param_text(value)
-            if "." in key:  # into a parameter's value: its leaves
-                match = select(db.ParamLeaf.run_id).where(db.ParamLeaf.path == key, db.ParamLeaf.value == text)
-            else:
-                match = select(db.Param.run_id).where(db.Param.key == key, db.Param.value == text)
-            conds.append(db.Run.id.in_(match))
-        return conds
+            return int(s.scalar(count_query(conds)) or 0)
 
     def count_samples(self, run_id: int) -> int:
         with Session(self.engine) as s:
@@ -857,40 +559,7 @@ class TrialStore:
         with Session(self.engine) as s:
             for rid in ids:
                 self._require_run(s, rid)
-        stmt = (
-            select(db.Sample.run_id, db.Sample.push_id, db.Sample.step, db.Sample.time, db.Sample.data)
-            .where(db.Sample.run_id.in_(ids))
-            .order_by(db.Sample.run_id, db.Sample.push_id, db.Sample.step)
-        )
-        if limit is not None or offset:
-            # literal LIMIT and OFFSET: the statement is compiled with literal binds below
-            stmt = stmt.limit(literal_column(str(limit if limit is not None else 2**62))).offset(
-                literal_column(str(offset))
-            )
-        # Plain DB-API rows: SQLAlchemy's row processing would cost more than the query here.
-        sql = str(stmt.compile(dialect=self.engine.dialect, compile_kwargs={"literal_binds": True}))
-        gc_was_on = gc.isenabled()
-        gc.disable()  # 100,000 rows make 500,000 objects, none in a cycle: no need to scan them
-        try:
-            with self._driver_transaction() as cur:
-                cur.execute(sql)
-                rows = cur.fetchall()
-        finally:
-            if gc_was_on:
-                gc.enable()
-        run_col, push_col, step_col, time_col, data_col = zip(*rows, strict=True) if rows else ((),) * 5
-        flat = np.frombuffer(b"".join(data_col), dtype=_F8).reshape(len(rows), SAMPLE_WIDTH)
-        vectors, start = {}, 0
-        for name, width in SAMPLE_VECTORS.items():
-            vectors[name] = flat[:, start : start + width]
-            start += width
-        return SampleArrays(
-            run_id=np.asarray(run_col, dtype=np.int64),
-            push_id=np.asarray(push_col, dtype=np.int64),
-            step=np.asarray(step_col, dtype=np.int64),
-            time=np.asarray(time_col, dtype=float),
-            **vectors,
-        )
+        return read_samples(self.engine, ids, offset, limit)
 
     def sample_ids(self, push_id: int) -> list[int]:
         """The ids of a push's samples, in step order."""
@@ -904,39 +573,10 @@ class TrialStore:
         """Every tower of the runs with its pushes and extractions in order (records without
         their samples: ends, blocks, displacements, forces), for counting outcomes (Table 1)."""
         ids = [int(run_ids)] if isinstance(run_ids, int) else [int(r) for r in run_ids]
-        out: list[TowerOutcome] = []
         with Session(self.engine) as s:
             for rid in ids:
                 self._require_run(s, rid)
-            towers = s.scalars(select(db.Tower.id).where(db.Tower.run_id.in_(ids)).order_by(db.Tower.id)).all()
-            for tower_id in towers:
-                pushes = s.scalars(select(db.Push).where(db.Push.tower_id == tower_id).order_by(db.Push.ordinal))
-                extractions = s.scalars(
-                    select(db.Extraction).where(db.Extraction.tower_id == tower_id).order_by(db.Extraction.id)
-                )
-                out.append(
-                    TowerOutcome(
-                        tower_id=int(tower_id),
-                        pushes=tuple(
-                            PushRecord(
-                                p.layer, p.position, PushEnd(p.end), (), p.displacement, p.max_force, p.perturbation
-                            )
-                            for p in pushes
-                        ),
-                        extractions=tuple(
-                            ExtractionRecord(
-                                e.layer,
-                                e.position,
-                                ExtractionEnd(e.end),
-                                None if e.slot_layer is None else (e.slot_layer, int(e.slot_position or 0)),
-                                e.perturbation,
-                                math.nan if e.placement_error is None else e.placement_error,
-                            )
-                            for e in extractions
-                        ),
-                    )
-                )
-        return out
+            return tower_outcomes(s, ids)
 
     def push_blocks(self, push_ids: Iterable[int]) -> dict[int, tuple[int, int, str]]:
         """The pushed block and ending of each push: ``{push_id: (layer, position, end)}``."""
@@ -971,59 +611,13 @@ class TrialStore:
     def samples_frame(self, run_ids: int | Iterable[int]) -> pd.DataFrame:
         """The samples as a pandas DataFrame with one named column per vector component
         (``s_q_x`` .. ``s_J_y``, ``a_phi`` .., ``s1_q_x`` .., ``block_x`` ..)."""
-        arr = self.run_samples(run_ids)
-        data: dict[str, np.ndarray] = {"run_id": arr.run_id, "push_id": arr.push_id, "step": arr.step, "time": arr.time}
-        names = {
-            "state": [f"s_{f}" for f in STATE_FIELDS],
-            "action": [f"a_{f}" for f in ACTION_FIELDS],
-            "next_state": [f"s1_{f}" for f in STATE_FIELDS],
-            "block_pose": ["block_x", "block_y", "block_z", "block_theta"],
-            "finger_position": ["finger_x", "finger_y", "finger_z"],
-            "wrist_force": ["wrist_fx", "wrist_fy", "wrist_fz"],
-        }
-        for vec, cols in names.items():
-            values = getattr(arr, vec)
-            for j, col in enumerate(cols):
-                data[col] = values[:, j]
-        return pd.DataFrame(data)
+        return samples_frame(self.run_samples(run_ids))
 
     def export_parquet(self, run_ids: int | Iterable[int], path: Path) -> Path:
         """Write the samples of the runs to a Parquet file (pandas, polars, DuckDB read it)."""
-        frame = self.samples_frame(run_ids)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        frame.to_parquet(tmp, index=False)
-        tmp.replace(path)
-        return path
+        return write_parquet(self.samples_frame(run_ids), path)
 
     # -- helpers ------------------------------------------------------------------------
-    @contextmanager
-    def _driver_transaction(self) -> Iterator[Any]:
-        """A DB-API cursor in one transaction on a pooled connection: commit or roll back."""
-        raw = self.engine.raw_connection()
-        try:
-            cur = raw.cursor()
-            try:
-                yield cur
-                raw.commit()
-            except BaseException:
-                raw.rollback()
-                raise
-            finally:
-                cur.close()
-        finally:
-            raw.close()
-
-    def _compile(self, stmt: Any, cols: list[str]) -> str:
-        values: dict[str, Any] = {c: bindparam(c) for c in cols}
-        return str(stmt.values(values).compile(dialect=self.engine.dialect))
-
-    def _bind(self, row: dict[str, Any], cols: list[str]) -> Any:
-        """Driver parameters for a row: each value through its column type's bind processor,
-        as a tuple in column order for positional parameter styles."""
-        values = {c: (row[c] if self._processors[c] is None else self._processors[c](row[c])) for c in cols}
-        return tuple(values[c] for c in cols) if self._positional else values
-
     def _require_run(self, s: Session, run_id: int, running: bool = False) -> db.Run:
         run = s.get(db.Run, run_id)
         if run is None:
@@ -1031,41 +625,3 @@ class TrialStore:
         if running and run.status != db.RunStatus.RUNNING:
             raise StoreError(f"run {run_id} is {run.status.value}; only a running run takes new records")
         return run
-
-    @staticmethod
-    def _params(s: Session, run_ids: list[int]) -> dict[int, dict[str, Any]]:
-        out: dict[int, dict[str, Any]] = {}
-        if not run_ids:
-            return out
-        for rid, key, value in s.execute(
-            select(db.Param.run_id, db.Param.key, db.Param.value).where(db.Param.run_id.in_(run_ids))
-        ):
-            out.setdefault(rid, {})[key] = json.loads(value)
-        return out
-
-    def _info(
-        self,
-        s: Session,
-        run: db.Run,
-        params: dict[str, Any] | None = None,
-        names: dict[int, str] | None = None,
-        summary: dict[str, float] | None = None,
-    ) -> RunInfo:
-        if params is None:
-            params = self._params(s, [run.id]).get(run.id, {})
-        name = names[run.experiment_id] if names else run.experiment.name
-        return RunInfo(
-            id=run.id,
-            experiment=name,
-            kind=run.kind,
-            status=run.status,
-            session=run.session,
-            seed=run.seed,
-            code_version=run.code_version,
-            created_at=run.created_at,
-            started_at=run.started_at,
-            ended_at=run.ended_at,
-            params=params,
-            error=run.error,
-            summary=summary if summary is not None else self._summaries(s, [run.id]).get(run.id, {}),
-        )

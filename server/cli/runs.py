@@ -13,7 +13,7 @@ from jenga_core.store.param_filter import parse_param_filter
 from server.cli._common import command, group, json_flag, open_store, positive_int, report
 
 if TYPE_CHECKING:
-    from jenga_core.store.store import RunInfo
+    from jenga_core.store.run_info import RunInfo
 
 PARAM_SHOWN = 100
 """Characters of a parameter's JSON that ``jenga runs show`` prints (the rest is cut to ``...``)."""
@@ -85,7 +85,7 @@ def _list_text(runs: list[RunInfo]) -> str:
 
 
 def cmd_runs_show(args: argparse.Namespace) -> int:
-    from jenga_core.store.store import UnknownRunError
+    from jenga_core.store.errors import UnknownRunError
 
     store = open_store()
     try:

@@ -45,7 +45,7 @@ def add_commands(sub: Any) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from jenga_core.experiments.train import Training, TrainRequest
-    from jenga_core.store.store import StoreError
+    from jenga_core.store.errors import StoreError
 
     store = open_store()
     try:

@@ -25,7 +25,8 @@ from jenga_core.experiments.train import MODEL_ARTIFACTS
 from jenga_core.files import refused
 from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
-from jenga_core.store.store import StoreUnavailable, TrialStore
+from jenga_core.store.errors import StoreUnavailable
+from jenga_core.store.store import TrialStore
 from server.api.deps import SettingsDep, StoreDep
 from server.api.location import located, set_location
 from server.api.schemas import ErrorOut, ModelUploadOut

@@ -20,8 +20,8 @@ from pydantic import BeforeValidator, Field
 from jenga_core.experiments.summary import mean_ci95
 from jenga_core.primitives.records import ACTION_FIELDS, STATE_FIELDS
 from jenga_core.store import schema as db
+from jenga_core.store.errors import StoreError, UnknownRunError
 from jenga_core.store.param_filter import parse_param_filter
-from jenga_core.store.store import StoreError, UnknownRunError
 from server.api.deps import StoreDep
 from server.api.routes.viewers import proxied_replay_url
 from server.api.schemas import (

@@ -24,7 +24,8 @@ from jenga_core.models.hma import HMAModel
 from jenga_core.models.model_file import write_model_file
 from jenga_core.sim.tower import TowerSpec
 from jenga_core.store import schema as db
-from jenga_core.store.store import StoreUnavailable, TrialStore
+from jenga_core.store.errors import StoreUnavailable
+from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.settings import Settings
 

@@ -14,7 +14,8 @@ from jenga_core.bench.store import synthetic_push as make_push
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.engine import make_engine, upgrade
-from jenga_core.store.store import RunInUseError, StoreError, TrialStore
+from jenga_core.store.errors import RunInUseError, StoreError
+from jenga_core.store.store import TrialStore
 
 
 @pytest.fixture

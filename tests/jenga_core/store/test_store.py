@@ -19,7 +19,8 @@ from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.engine import current_revision, head_revision
-from jenga_core.store.store import StoreError, TrialStore, UnknownRunError
+from jenga_core.store.errors import StoreError, UnknownRunError
+from jenga_core.store.store import TrialStore
 
 
 @pytest.fixture

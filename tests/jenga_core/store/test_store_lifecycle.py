@@ -9,7 +9,8 @@ from sqlalchemy import func, select
 from jenga_core.bench.store import synthetic_push
 from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
-from jenga_core.store.store import StoreError, TrialStore
+from jenga_core.store.errors import StoreError
+from jenga_core.store.store import TrialStore
 
 
 def test_closing_marks_a_run_finished_failed_or_cancelled(tmp_path: Path) -> None:

@@ -18,7 +18,8 @@ from sqlalchemy import event
 from jenga_core.bench.store import synthetic_push
 from jenga_core.sim.tower import TowerSpec
 from jenga_core.store import schema as db
-from jenga_core.store.store import StoreUnavailable, TrialStore
+from jenga_core.store.errors import StoreUnavailable
+from jenga_core.store.store import TrialStore
 from server.app import create_app
 from server.settings import Settings
 
