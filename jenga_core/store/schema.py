@@ -140,7 +140,7 @@ class Sample(Base):
     """One 1 mm step of a push.
 
     ``data`` holds the sample's vectors as one little-endian float64 blob, in the order of
-    ``jenga_core.store.store.SAMPLE_VECTORS``: ``state`` (9), ``action`` (3), ``next_state``
+    ``jenga_core.store.samples.SAMPLE_VECTORS``: ``state`` (9), ``action`` (3), ``next_state``
     (9), ground truth ``block_pose`` (4), ``finger_position`` (3), ``wrist_force`` (3);
     ``observation`` is what a robot session's noisy sensors reported (null in simulation,
     where the robot observes the ground truth).
