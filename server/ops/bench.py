@@ -19,7 +19,7 @@ import numpy as np
 from jenga_core.bench.store import fill_runs
 from jenga_core.store.store import TrialStore
 from server.app import create_app
-from server.jobs import Job
+from server.job import Job
 from server.live.viser_view import ViserView
 from server.ops.crowd import crowd_process
 from server.ops.viser_latency import measure_pose_latency

@@ -26,7 +26,7 @@ import httpx
 from fastapi import FastAPI
 
 from server.app import create_app
-from server.jobs import Job
+from server.job import Job
 from server.ops.memory import allocator
 from server.serving import serving
 from server.settings import Settings

@@ -10,7 +10,7 @@ import time
 from typing import Any
 
 from server.api.routes.jobs import _frames
-from server.jobs import Job
+from server.job import Job
 
 
 def test_events_emitted_while_the_loop_is_busy_reach_each_stream_as_one_batch() -> None:
