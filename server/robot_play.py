@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from jenga_core.robot.calibrate import DriverCalibration
-from jenga_core.robot.game import RobotGameConfig
+from jenga_core.robot.game_config import RobotGameConfig
 from server.settings import Settings
 
 ROBOT_MOTIONS_PER_SAMPLE = 6

@@ -33,9 +33,10 @@ from jenga_core.perception.calibration import CALIBRATION_TOWERS, CalibrationCon
 from jenga_core.perception.segment import Segmenter
 from jenga_core.primitives.push import ConstantPush
 from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS
-from jenga_core.robot.game import RobotGameConfig, RobotPlayer
+from jenga_core.robot.game_config import RobotGameConfig
 from jenga_core.robot.interface import Robot, RobotError
 from jenga_core.robot.perceived import measured_observation_std
+from jenga_core.robot.player import RobotPlayer
 from jenga_core.sim.blocks import BlockId
 from jenga_core.sim.tower import TowerSim
 

@@ -21,15 +21,9 @@ from jenga_core.primitives.push import ConstantPush, PushConfig, PushObservation
 from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, ExtractionEnd, ExtractionRecord, PushEnd, PushRecord
 from jenga_core.robot import game as robot_game
 from jenga_core.robot.emulated import EmulatedRig, EmulatedRigConfig
-from jenga_core.robot.game import (
-    LagCompensated,
-    RobotGameConfig,
-    RobotGameEnd,
-    RobotGameRecord,
-    RobotPlayer,
-    play_robot_game,
-    termination_for,
-)
+from jenga_core.robot.force_filter import LagCompensated
+from jenga_core.robot.game import RobotGameEnd, RobotGameRecord, play_robot_game, termination_for
+from jenga_core.robot.game_config import RobotGameConfig
 from jenga_core.robot.interface import (
     Calibrated,
     Capabilities,
@@ -44,6 +38,7 @@ from jenga_core.robot.interface import (
     RobotError,
     RobotObservation,
 )
+from jenga_core.robot.player import RobotPlayer
 from jenga_core.robot.registry import ENTRY_POINT_GROUP, available_drivers, load_driver
 from jenga_core.robot.tower_watch import TruthWatch
 from jenga_core.robot.transfer import outside

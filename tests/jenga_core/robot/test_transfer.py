@@ -10,7 +10,7 @@ from jenga_core.game.play import PlayConfig
 from jenga_core.primitives.push import ConstantPush, PushConfig
 from jenga_core.primitives.records import PushEnd
 from jenga_core.robot.emulated import EmulatedRig
-from jenga_core.robot.game import RobotPlayer
+from jenga_core.robot.player import RobotPlayer
 from jenga_core.robot.tower_watch import TruthWatch
 from jenga_core.robot.transfer import TransferConfig, keep_out_radius, plan_transfer
 from jenga_core.sim.blocks import BlockId, Position, TowerSpec
