@@ -21,7 +21,7 @@ from jenga_core import SCIENCE_VERSION
 from jenga_core.baselines.feedforward import FeedForwardConfig, FeedForwardNet
 from jenga_core.baselines.mixture import MixtureConfig, MixtureOfRegressions
 from jenga_core.control.hma import HMAConfig
-from jenga_core.experiments.play import controller_for
+from jenga_core.experiments.players import controller_for
 from jenga_core.game.exploration import ExplorationConfig, explore_tower
 from jenga_core.game.play import PlayConfig, play_game
 from jenga_core.models.bnn import BNNConfig

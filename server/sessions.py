@@ -25,7 +25,7 @@ import numpy as np
 
 from jenga_core.concepts.concept import Concept
 from jenga_core.experiments.monitor import StepInfo
-from jenga_core.experiments.play import CameraView
+from jenga_core.experiments.observation import CameraView
 from jenga_core.primitives.records import StateIndex
 from jenga_core.sim.blocks import BlockId, TowerSpec
 from jenga_core.sim.tower import TowerSim

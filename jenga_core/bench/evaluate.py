@@ -9,15 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jenga_core.experiments.evaluate import (
-    PRESETS,
-    CellPool,
-    CellResult,
-    EvaluateConfig,
-    cells_of,
-    collect_pool,
-    run_cell,
-)
+from jenga_core.experiments.compute import collect_pool, run_cell
+from jenga_core.experiments.grid import PRESETS, CellResult, EvaluateConfig, cells_of
+from jenga_core.experiments.pool import CellPool
 from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
 

@@ -11,15 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from jenga_core.experiments.cells import GRID_FILE, CellDocument, CellFolder, CellFolderError
-from jenga_core.experiments.evaluate import (
-    Curve,
-    CurvePoint,
-    EvaluateConfig,
-    grid_keys,
-    plot_curve,
-    summarise,
-    write_csv,
-)
+from jenga_core.experiments.curve import Curve, CurvePoint, plot_curve, summarise, write_csv
+from jenga_core.experiments.grid import EvaluateConfig, grid_keys
 from jenga_core.files import write_text
 from jenga_core.store.schema import RunKind, StepKind
 from jenga_core.store.store import TrialStore

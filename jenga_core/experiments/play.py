@@ -9,6 +9,10 @@ Viterbi), the force through the wrist sensor's noise and low-pass filter, the ro
 with its noise; the inference then assumes the measured observation noise
 (:data:`PERCEIVED_OBSERVATION_STD`). Games are scored on the simulation (the ground truth) either
 way.
+
+The perceived state's parts are :mod:`~jenga_core.experiments.observation`'s, the player and
+model lookup :mod:`~jenga_core.experiments.players`'s and the series' statistics
+:mod:`~jenga_core.experiments.summary`'s; this module holds the request and the games.
 """
 
 from __future__ import annotations
@@ -21,10 +25,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from scipy import stats
 
 from jenga_core.concepts.concept import Concept
-from jenga_core.control.hma import HMAConfig, HMAController, StateObserver
+from jenga_core.control.hma import HMAConfig, HMAController
 from jenga_core.experiments.explore import MAX_SEED, MAX_TOWERS
 from jenga_core.experiments.monitor import (
     Monitor,
@@ -35,19 +38,25 @@ from jenga_core.experiments.monitor import (
     check_stop,
     run_in_order,
 )
+from jenga_core.experiments.observation import (
+    PERCEIVED_OBSERVATION_STD,
+    PERCEPTION_KEYS,
+    CameraTap,
+    CameraView,
+    KeepingPatch,
+    SegmenterName,
+    segmenter_factory,
+)
+from jenga_core.experiments.players import Engine, Player, controller_for
 from jenga_core.game.exploration import ExplorationConfig, RandomPushPolicy, tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import ORACLE, OracleController
-from jenga_core.game.play import GameController, GameRecord, PlayConfig, PolicyController, play_game, table1_counts
-from jenga_core.game.termination import Termination
-from jenga_core.inference.belief import ConceptInference, InferenceConfig
-from jenga_core.inference.exact import ExactInference, FilteredInference
+from jenga_core.game.play import GameController, GameRecord, PlayConfig, PolicyController, play_game
+from jenga_core.inference.belief import InferenceConfig
 from jenga_core.models.hma import HMAModel
-from jenga_core.perception.classical import ClassicalSegmenter
 from jenga_core.perception.segment import Segmenter
-from jenga_core.perception.segnet import SegNetSegmenter, load_segnet
 from jenga_core.primitives.push import PushObservation
-from jenga_core.primitives.records import STATE_DIM, STATE_FIELDS, PushRecord
+from jenga_core.primitives.records import STATE_DIM, PushRecord
 from jenga_core.robot.estimator import BlockEstimator
 from jenga_core.robot.game import RobotGameConfig, play_robot_game
 from jenga_core.robot.interface import Robot, RobotError, RobotObservation
@@ -61,36 +70,6 @@ from jenga_core.store.store import StoreError, TrialStore
 
 PLAY_SEED = 1000
 """Default seed of the test towers: apart from exploration's seeds (0, 1, ...)."""
-MIN_CI_VALUES = 2
-"""Fewest values a 95% interval of the mean is drawn from (Student t needs one degree of freedom)."""
-
-Engine = Literal["window", "hmm"]
-Player = Literal["hma", "oracle", "exploration"]
-SegmenterName = Literal["exact", "classical", "segnet"]
-"""How perception segments the camera patch: MuJoCo's exact instance masks (the upper bound of
-perception), the OpenCV baseline, or the learned network (weights from a file)."""
-
-PERCEIVED_OBSERVATION_STD: tuple[float, ...] = (
-    2.62e-3,
-    2.06e-3,
-    5.5e-4,
-    0.0306,
-    0.147,
-    0.0207,
-    6.38e-5,
-    1.11e-4,
-    1.02e-4,
-)
-"""The observation noise (std, STATE_FIELDS order: q_x, q_y, q_z m, q_theta rad, f_x, f_y N, p m,
-J_x, J_y m) the inference assumes when playing from perceived state: the RMS error of
-:class:`~jenga_core.robot.perceived.PerceivedState`'s estimates against the truth with the learned
-segmenter (the shipped SegNet weights) and the +-2 mm tracker window, measured by
-``jenga_core.perception.calibration.measure_perception`` on the calibration towers (how:
-jenga_core/DECISIONS.md, "Perceived observation noise")."""
-
-PERCEPTION_KEYS = tuple(f"perceived_error_rms/{name}" for name in STATE_FIELDS)
-"""Metric keys of a perception game run: per push (step = the push's ordinal in the run), the RMS
-of the perceived estimate minus the truth over the push's observed states, per state field, SI."""
 
 
 @dataclass(frozen=True)
@@ -214,120 +193,6 @@ class PlayRequest:
             "controller": asdict(self.controller),
             "inference": self.inference,
         }
-
-
-def player_for(model: str) -> Player:
-    """The player a model name asks for: ``oracle`` and ``exploration`` need no model; anything
-    else (``shipped``, a run id, a folder) is an HMA model."""
-    return "oracle" if model == ORACLE else "exploration" if model == "exploration" else "hma"
-
-
-def segmenter_factory(name: SegmenterName, weights: Path | None = None) -> Callable[[], Segmenter | None]:
-    """What makes a game's segmenter (one per game: the learned one is not thread-safe): ``exact``
-    (None: MuJoCo's masks), ``classical`` or ``segnet`` (its weights read from ``weights`` now, so
-    a bad file fails here with a ValueError naming it; each game gets its own network)."""
-    if name == "exact":
-        return lambda: None
-    if name == "classical":
-        return ClassicalSegmenter
-    if name != "segnet":
-        raise ValueError(f"unknown segmenter {name!r}")
-    if weights is None:
-        raise ValueError("the segnet segmenter needs its weights file")
-    path = Path(weights)
-    load_segnet(path)  # ValueError on a file it cannot read
-
-    def make() -> Segmenter:
-        return SegNetSegmenter(load_segnet(path)[0])
-
-    return make
-
-
-def model_folder(store: TrialStore, spec: str, shipped: Path) -> tuple[Path, int | None]:
-    """The model folder named by ``spec``: "shipped", a training run id (its files checked
-    against their recorded SHA-256) or a folder path; and the run id when it is one."""
-    if spec == "shipped":
-        return shipped, None
-    if spec.isdigit():
-        return run_model_folder(store, int(spec)), int(spec)
-    path = Path(spec)
-    if not path.is_dir():
-        raise StoreError(f"model {spec!r} is neither a training run id nor a model folder (nor 'shipped')")
-    return path, None
-
-
-def run_model_folder(store: TrialStore, run_id: int) -> Path:
-    """The folder of the HMA model run ``run_id`` recorded (a training run, or an evaluation's
-    HMA cell), its files checked against their recorded SHA-256."""
-    arts = [a for a in store.model_artifacts(run_id) if a.kind.startswith("hma/")]
-    if not any(a.kind == "hma/manifest" for a in arts):
-        raise StoreError(f"run {run_id} has no HMA model (is it a finished training run?)")
-    paths = [store.verify_artifact(a) for a in arts]
-    return paths[0].parent
-
-
-def controller_for(
-    model: HMAModel,
-    seed: int,
-    noise: bool,
-    config: HMAConfig,
-    engine: Engine = "window",
-    *,
-    inference: InferenceConfig | None = None,
-    observer: StateObserver | None = None,
-) -> HMAController:
-    """An HMA controller of one game over a loaded model (its BNN is read-only: games share
-    it); the observation-noise and MPC streams are drawn independently from ``seed``.
-    ``inference``: the inference model (None: the default); ``observer``: what the controller
-    sees instead of the true states (then ``noise`` must be False)."""
-    if noise and observer is not None:
-        raise ValueError("a controller sees either noisy true states or an observer's estimates, not both")
-    engine_: ConceptInference
-    if engine == "window":
-        engine_ = ExactInference(model.dynamics, inference)
-    else:
-        engine_ = FilteredInference(model.dynamics, inference)
-    noise_seed, mpc_seed = np.random.SeedSequence(seed).spawn(2)
-    rng = np.random.default_rng(noise_seed) if noise else None
-    cfg = replace(config, mpc=replace(config.mpc, seed=int(mpc_seed.generate_state(1)[0])))
-    return HMAController(model.dynamics, engine_, cfg, noise_rng=rng, observer=observer)
-
-
-@dataclass(frozen=True, eq=False)
-class CameraView:
-    """What the robot's camera saw at one push sample, for live viewers.
-
-    ``patch`` (280, 280, 3) uint8 RGB: the crop of the rig camera's image around the pushed block
-    that the segmenter was handed; ``labels`` (280, 280) int32 its instance labels (0 the
-    background); ``tracked`` (280, 280) bool the pushed block's silhouette at the tracker's
-    smoothed pose; ``run_id`` the run, ``push`` the push's ordinal in the run, ``step`` the step
-    within the push, ``sample`` the sample's index in the run (the order the monitor was told of
-    samples in), ``block`` the pushed block's index (layer-major).
-    """
-
-    run_id: int
-    push: int
-    step: int
-    sample: int
-    block: int
-    patch: np.ndarray
-    labels: np.ndarray
-    tracked: np.ndarray
-
-
-CameraTap = Callable[[CameraView], None]
-
-
-class _KeepingPatch:
-    """A :class:`Segmenter` that keeps the last patch it was handed (for the camera view)."""
-
-    def __init__(self, inner: Segmenter) -> None:
-        self.inner = inner
-        self.patch: np.ndarray | None = None
-
-    def segment(self, patch: np.ndarray) -> np.ndarray:
-        self.patch = patch
-        return self.inner.segment(patch)
 
 
 class _Count:
@@ -532,7 +397,7 @@ class Games:
         if self._driver is None or self._segmenter is None or model is None or run_id is None:
             raise RuntimeError("open the games before running them")
         segmenter = self._segmenter()
-        keeping = _KeepingPatch(segmenter) if segmenter is not None and self.camera is not None else None
+        keeping = KeepingPatch(segmenter) if segmenter is not None and self.camera is not None else None
         controller = controller_for(
             model, tower_seed, False, req.controller, req.inference, inference=req.inference_config()
         )
@@ -588,7 +453,7 @@ class Games:
         return (self._with_oracle(game) if expected is not None else game), expected
 
     def _show_estimate(
-        self, estimator: BlockEstimator, keeping: _KeepingPatch, *, run_id: int, push: int, step: int, sample: int
+        self, estimator: BlockEstimator, keeping: KeepingPatch, *, run_id: int, push: int, step: int, sample: int
     ) -> None:
         tracker, patch, labels, block = estimator.tracker, keeping.patch, estimator.last_labels, estimator.block
         if self.camera is None or tracker is None or patch is None or labels is None or block is None:
@@ -606,7 +471,7 @@ class Games:
             )
         )
 
-    def _observer(self, tower_seed: int) -> tuple[PerceivedState | None, _KeepingPatch | None]:
+    def _observer(self, tower_seed: int) -> tuple[PerceivedState | None, KeepingPatch | None]:
         """A game's perceived-state observer (None without perception), its sensor noise seeded by
         the tower's seed, and the segmenter wrapper that keeps the camera patch (None when no
         camera view is asked for, or with exact masks: no image is segmented)."""
@@ -615,7 +480,7 @@ class Games:
         if self._segmenter is None:
             raise RuntimeError("open the games before running them")
         segmenter = self._segmenter()
-        keeping = _KeepingPatch(segmenter) if segmenter is not None and self.camera is not None else None
+        keeping = KeepingPatch(segmenter) if segmenter is not None and self.camera is not None else None
         observer = PerceivedState(keeping or segmenter, PerceivedConfig(seed=tower_seed))
         return observer, keeping
 
@@ -623,7 +488,7 @@ class Games:
         self,
         obs: PushObservation,
         observer: PerceivedState,
-        keeping: _KeepingPatch,
+        keeping: KeepingPatch,
         *,
         run_id: int,
         push: int,
@@ -645,46 +510,3 @@ class Games:
                 tracked=tracked,
             )
         )
-
-
-def mean_ci95(values: list[float]) -> tuple[float, float, float]:
-    """Mean and the 95% interval of the mean (Student t); the interval is NaN under 2 values."""
-    n = len(values)
-    if n == 0:
-        return float("nan"), float("nan"), float("nan")
-    mean = float(np.mean(values))
-    if n < MIN_CI_VALUES:
-        return mean, float("nan"), float("nan")
-    half = float(stats.t.ppf(0.975, n - 1)) * float(np.std(values, ddof=1)) / np.sqrt(n)
-    return mean, mean - half, mean + half
-
-
-_DAMAGED = (Termination.BLOCK_DROPPED, Termination.TOWER_TOPPLED)
-"""Game endings that damaged the tower (the others: every block tried, the push budget spent)."""
-
-
-def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any]:
-    """Scores of a game series: each game's score and ceiling, their mean with its 95%
-    interval, the fraction of the ceiling reached, terminations and the paper's Table 1."""
-    games = [g for g, _ in results]
-    scores = [float(g.score) for g in games]
-    mean, lo, hi = mean_ci95(scores)
-    expected = [e for _, e in results if e is not None]
-    oracle = [g.oracle_max for g in games if g.oracle_max is not None]
-    with_oracle = [float(g.score) for g in games if g.oracle_max is not None]
-    return {
-        "tower_seeds": [g.tower_seed for g in games],
-        "scores": scores,
-        "expected_max": [e for _, e in results],
-        "score_mean": mean,
-        "score_ci95": [lo, hi],
-        "expected_max_mean": sum(expected) / len(expected) if expected else None,
-        "fraction_of_max": (sum(scores) / sum(expected)) if expected and sum(expected) else None,
-        "oracle_max": [g.oracle_max for g in games],
-        "oracle_max_mean": sum(oracle) / len(oracle) if oracle else None,
-        "fraction_of_oracle": (sum(with_oracle) / sum(oracle)) if oracle and sum(oracle) else None,
-        "clean_endings": sum(g.termination not in _DAMAGED for g in games),
-        "terminations": [g.termination.value for g in games],
-        "table1": asdict(table1_counts(games)),
-        "wall_time": sum(g.wall_time for g in games),
-    }

@@ -150,7 +150,7 @@ def open_store() -> TrialStore:
 
 def resolve_model(store: TrialStore, spec: str) -> Path:
     """A model folder from ``--model``: a training run id, or a folder path ('shipped': data/)."""
-    from jenga_core.experiments.play import model_folder
+    from jenga_core.experiments.players import model_folder
     from jenga_core.store.store import StoreError
 
     try:

@@ -17,7 +17,8 @@ from server.version import code_version
 if TYPE_CHECKING:
     from jenga_core.experiments.assemble import AssembledCurve
     from jenga_core.experiments.cells import CellDocument
-    from jenga_core.experiments.evaluate import Curve, Evaluation
+    from jenga_core.experiments.curve import Curve
+    from jenga_core.experiments.evaluate import Evaluation
 
 
 def add_commands(sub: Any) -> None:
@@ -56,7 +57,8 @@ def add_commands(sub: Any) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     prepare_gl()
     from jenga_core.experiments.cells import parse_cell
-    from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
+    from jenga_core.experiments.evaluate import EvaluateRequest, Evaluation
+    from jenga_core.experiments.grid import PRESETS
 
     if args.nice:
         os.nice(args.nice)
@@ -189,7 +191,7 @@ def _run_evaluation(args: argparse.Namespace, evaluation: Evaluation, run_id: in
 
 
 def _curve_text(curve: Curve, doc: dict[str, Any]) -> str:
-    from jenga_core.experiments.evaluate import METHODS
+    from jenga_core.experiments.grid import METHODS
 
     lines = [f"run {doc['run_id']}: {doc['cells']} cells; expected maximum {curve.expected_max:.1f}"]
     lines += [

@@ -94,7 +94,8 @@ def add_commands(sub: Any) -> None:
 def cmd_play(args: argparse.Namespace) -> int:
     prepare_gl()
     from jenga_core.control.hma import HMAConfig
-    from jenga_core.experiments.play import PLAY_SEED, Games, PlayRequest, player_for
+    from jenga_core.experiments.play import PLAY_SEED, Games, PlayRequest
+    from jenga_core.experiments.players import player_for
     from jenga_core.store.schema import SessionKind
     from jenga_core.store.store import StoreError
     from server.robot_play import robot_play_fields
@@ -149,7 +150,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 def _report_games(
     args: argparse.Namespace, run_id: int, folder: Path | str, seeds: list[int], results: list[Any]
 ) -> int:
-    from jenga_core.experiments.play import games_summary
+    from jenga_core.experiments.summary import games_summary
 
     doc: dict[str, Any] = {"run_id": run_id, "model": str(folder), **games_summary(results)}
     doc["tower_seeds"] = seeds
@@ -182,7 +183,7 @@ def _games_text(run_id: int, folder: Path | str, results: list[Any], doc: dict[s
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     prepare_gl()
-    from jenga_core.experiments.play import segmenter_factory
+    from jenga_core.experiments.observation import segmenter_factory
     from jenga_core.perception.calibration import CALIBRATION_TOWERS, CalibrationConfig
     from jenga_core.robot.calibrate import measure_driver
     from jenga_core.robot.interface import RobotError

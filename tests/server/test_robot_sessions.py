@@ -21,7 +21,7 @@ from fastapi.testclient import TestClient
 from rerun.chunk import RrdReader
 from sqlalchemy import func, select
 
-from jenga_core.experiments.play import PERCEPTION_KEYS
+from jenga_core.experiments.observation import PERCEPTION_KEYS
 from jenga_core.primitives.records import STATE_FIELDS
 from jenga_core.robot.calibrate import DriverCalibration
 from jenga_core.store import schema as db

@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 
 from jenga_core.experiments.assemble import SHIPPED_COMMAND
 from jenga_core.experiments.cells import Ceiling, CellDocument, CellFolder, fingerprint
-from jenga_core.experiments.evaluate import EvaluateConfig, grid_keys
+from jenga_core.experiments.grid import EvaluateConfig, grid_keys
 from server.app import create_app
 from server.settings import Settings
 

@@ -14,9 +14,12 @@ from fastapi.sse import format_sse_event
 from pydantic import BaseModel
 from pydantic_core import to_json
 
-from jenga_core.experiments.evaluate import PRESETS, EvaluateRequest, Evaluation
+from jenga_core.experiments.evaluate import EvaluateRequest, Evaluation
 from jenga_core.experiments.explore import Exploration, ExploreRequest
-from jenga_core.experiments.play import Games, PlayRequest, games_summary, model_folder, player_for
+from jenga_core.experiments.grid import PRESETS
+from jenga_core.experiments.play import Games, PlayRequest
+from jenga_core.experiments.players import model_folder, player_for
+from jenga_core.experiments.summary import games_summary
 from jenga_core.experiments.train import Training, TrainRequest
 from server.api.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
 from server.api.location import located, set_location
@@ -31,7 +34,9 @@ from server.api.schemas import (
     JobStatus,
     TrainingCreate,
 )
-from server.jobs import Job, JobError, JobManager, evaluation_summary, exploration_summary, training_summary
+from server.job import Job
+from server.job_summaries import evaluation_summary, exploration_summary, training_summary
+from server.jobs import JobError, JobManager
 from server.robot_play import robot_play_fields
 from server.sessions import Session
 

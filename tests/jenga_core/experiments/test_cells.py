@@ -22,16 +22,10 @@ from jenga_core.experiments.cells import (
     fingerprint,
     parse_cell,
 )
-from jenga_core.experiments.evaluate import (
-    CURVE_COLUMNS,
-    PRESETS,
-    CellPool,
-    EvaluateConfig,
-    EvaluateRequest,
-    Task,
-    cell_seed,
-    grid_keys,
-)
+from jenga_core.experiments.curve import CURVE_COLUMNS
+from jenga_core.experiments.evaluate import EvaluateRequest
+from jenga_core.experiments.grid import PRESETS, EvaluateConfig, cell_seed, grid_keys
+from jenga_core.experiments.pool import CellPool, Task
 from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
 

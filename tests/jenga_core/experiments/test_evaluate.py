@@ -12,21 +12,14 @@ import pytest
 from sqlalchemy import update
 
 from jenga_core.experiments.cells import Ceiling, CellDocument
-from jenga_core.experiments.evaluate import (
-    CURVE_COLUMNS,
-    PRESETS,
-    CellPool,
-    EvaluateConfig,
-    EvaluateRequest,
-    Evaluation,
-    cell_seed,
-    cells_of,
-    run_cell,
-    summarise,
-)
+from jenga_core.experiments.compute import run_cell
+from jenga_core.experiments.curve import CURVE_COLUMNS, summarise
+from jenga_core.experiments.evaluate import EvaluateRequest, Evaluation
 from jenga_core.experiments.figures import FIGURE_FILES
+from jenga_core.experiments.grid import PRESETS, EvaluateConfig, cell_seed, cells_of
 from jenga_core.experiments.monitor import QuietMonitor
-from jenga_core.experiments.play import run_model_folder
+from jenga_core.experiments.players import run_model_folder
+from jenga_core.experiments.pool import CellPool
 from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
 from jenga_core.store.cancelled import RunCancelled

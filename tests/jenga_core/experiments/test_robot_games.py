@@ -12,15 +12,14 @@ import pytest
 import torch
 
 from jenga_core.experiments import play as play_module
-from jenga_core.experiments.play import (
+from jenga_core.experiments.observation import (
     PERCEIVED_OBSERVATION_STD,
     PERCEPTION_KEYS,
     CameraView,
-    Games,
-    PlayRequest,
-    games_summary,
     segmenter_factory,
 )
+from jenga_core.experiments.play import Games, PlayRequest
+from jenga_core.experiments.summary import games_summary
 from jenga_core.game.play import consecutive_score
 from jenga_core.primitives.records import STATE_FIELDS
 from jenga_core.robot.emulated import EmulatedRig
