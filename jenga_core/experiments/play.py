@@ -18,7 +18,6 @@ model lookup :mod:`~jenga_core.experiments.players`'s and the series' statistics
 from __future__ import annotations
 
 import functools
-import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig, HMAController
 from jenga_core.experiments.explore import MAX_SEED, MAX_TOWERS
+from jenga_core.experiments.games_recording import GamesRecorder, SampleCounter
 from jenga_core.experiments.monitor import (
     Monitor,
     PushCounter,
@@ -56,7 +56,6 @@ from jenga_core.inference.belief import InferenceConfig
 from jenga_core.models.hma import HMAModel
 from jenga_core.perception.segment import Segmenter
 from jenga_core.primitives.push import PushObservation
-from jenga_core.primitives.records import STATE_DIM, PushRecord
 from jenga_core.robot.estimator import BlockEstimator
 from jenga_core.robot.game import RobotGameConfig, play_robot_game
 from jenga_core.robot.interface import Robot, RobotError, RobotObservation
@@ -64,7 +63,6 @@ from jenga_core.robot.perceived import MeasuredInferenceConfig, PerceivedConfig,
 from jenga_core.robot.registry import load_driver
 from jenga_core.sim.streams import TowerStream, tower_rng
 from jenga_core.sim.tower import TowerSim
-from jenga_core.store.recording import GameRecorder
 from jenga_core.store.schema import RunKind, SessionKind, StepKind
 from jenga_core.store.store import StoreError, TrialStore
 
@@ -195,60 +193,6 @@ class PlayRequest:
         }
 
 
-class _Count:
-    """A thread-safe counter: :meth:`take` returns the value and adds one."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._value = 0
-
-    def take(self) -> int:
-        with self._lock:
-            value = self._value
-            self._value += 1
-            return value
-
-
-class _Recorder(GameRecorder):
-    def __init__(
-        self,
-        store: TrialStore,
-        run_id: int,
-        names: tuple[str, ...],
-        monitor: Monitor,
-        counter: PushCounter,
-        *,
-        observer: PerceivedState | None = None,
-    ) -> None:
-        super().__init__(store, run_id, names)
-        self.monitor = monitor
-        self.counter = counter
-        self.observer = observer
-        self.ordinals: list[int] = []
-        """The run's ordinal of each push of this game, in order."""
-        self._seen = 0
-
-    def pushed(self, record: PushRecord, beliefs: np.ndarray | None) -> None:
-        super().pushed(record, beliefs)
-        self.ordinals.append(self.counter.value)
-        if self.observer is not None:
-            self._log_perception(self.counter.value)
-        self.counter.add()
-        check_stop(self.monitor)
-
-    def _log_perception(self, push: int) -> None:
-        """The RMS error of the push's perceived states against the truth (PERCEPTION_KEYS)."""
-        assert self.observer is not None
-        seen = self.observer.samples[self._seen :]
-        self._seen = len(self.observer.samples)
-        if not seen:
-            return
-        errors = np.array([s.estimate - s.truth for s in seen]).reshape(-1, STATE_DIM)
-        rms = np.sqrt(np.mean(errors * errors, axis=0))
-        for key, value in zip(PERCEPTION_KEYS, rms, strict=True):
-            self.store.log_metric(self.run_id, key, float(value), push, StepKind.PUSH)
-
-
 class Games:
     """Load the model (and, with perception, the segmenter) and open the run with :meth:`open` (a
     bad model or weights file records nothing), then :meth:`run`; returns each game with its
@@ -308,7 +252,7 @@ class Games:
         config = req.config
         mon.opened(run_id, req.towers, self.unit)
         counter = PushCounter()
-        samples = _Count()
+        samples = SampleCounter()
         inference = req.inference_config()
         seeds = tower_seeds(req.seed, req.towers)
         phases = PushPhases(mon, seeds, config.max_pushes)
@@ -331,7 +275,7 @@ class Games:
                     )
                 controller: GameController = hma or self._player(tower_seed)
                 expected = self._expected_max(tower_seed, phases)
-                recorder = _Recorder(self.store, run_id, names, mon, counter, observer=observer)
+                recorder = GamesRecorder(self.store, run_id, names, mon, counter, observer=observer)
 
                 def watch(sim: TowerSim) -> None:
                     if observer is not None:
@@ -389,7 +333,7 @@ class Games:
         return round(stats.movable_fraction * len(stats.blocks))
 
     def _driver_game(
-        self, tower_seed: int, mon: Monitor, counter: PushCounter, samples: _Count, phases: PushPhases
+        self, tower_seed: int, mon: Monitor, counter: PushCounter, samples: SampleCounter, phases: PushPhases
     ) -> tuple[GameRecord, int | None]:
         """One game through the request's robot driver, on this worker thread (which owns the
         robot while it plays): connect, reset to the tower, play, disconnect."""
@@ -401,7 +345,7 @@ class Games:
         controller = controller_for(
             model, tower_seed, False, req.controller, req.inference, inference=req.inference_config()
         )
-        recorder = _Recorder(self.store, run_id, tuple(c.label for c in Concept), mon, counter)
+        recorder = GamesRecorder(self.store, run_id, tuple(c.label for c in Concept), mon, counter)
         robot = self._driver()
         robot.connect()
         try:

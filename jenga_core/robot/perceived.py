@@ -443,7 +443,7 @@ def hma_controller(
     observer: PerceivedState | None = None,
 ) -> HMAController:
     """An HMA controller of one game, its MPC stream drawn from ``seed`` as
-    ``jenga_core.experiments.play.controller_for`` draws it; without ``observer`` it sees the true
+    ``jenga_core.experiments.players.controller_for`` draws it; without ``observer`` it sees the true
     state (the sim session), with one the perceived state (the emulated rig)."""
     config = config or HMAConfig()
     _, mpc_seed = np.random.SeedSequence(seed).spawn(2)
