@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import datetime as dt
+import typing
 from typing import Annotated, Any, Literal
 
 from fastapi import Path, Query
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, ValidationInfo, field_validator
 
 MAX_ROW_ID = 2**53 - 1
 """The largest id (and offset) the API takes: within SQLite's 64-bit integers, and exact as a
 JSON number in any client (JavaScript's largest safe integer)."""
+
+
+Flag = Annotated[bool, Strict()]
+"""A boolean in a request body: ``true`` or ``false`` only (not 1, 0 or "yes")."""
 
 RowId = Annotated[int, Field(ge=1, le=MAX_ROW_ID)]
 """The id of a run, session, job or artifact in a request body."""
@@ -36,6 +41,35 @@ class FieldErrorOut(BaseModel):
     msg: str
     type: str
     """The rule it broke (pydantic's error type: ``less_than_equal``, ``json_invalid``, ...)."""
+
+
+def _int_leaves(annotation: object) -> set[object]:
+    """The plain types a field's annotation is made of (``list[int] | None`` -> int, None)."""
+    args = typing.get_args(annotation)
+    if not args:
+        return {annotation}
+    out: set[object] = set()
+    for arg in args:
+        out |= _int_leaves(arg)
+    return out
+
+
+class RequestBody(BaseModel):
+    """A request body: unknown fields are refused, and so are ``true`` and ``false`` where a
+    number is asked (pydantic alone reads them as 1 and 0; JSON Schema's integers exclude them)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _numbers_are_not_truth_values(cls, value: object, info: ValidationInfo) -> object:
+        field = cls.model_fields.get(info.field_name or "")
+        if field is None or int not in _int_leaves(field.annotation) or bool in _int_leaves(field.annotation):
+            return value
+        items = value if isinstance(value, list) else [value]
+        if any(isinstance(item, bool) for item in items):
+            raise ValueError("expected a number, not true or false")
+        return value
 
 
 class ErrorOut(BaseModel):
@@ -173,11 +207,9 @@ SessionStatus = Literal["starting", "idle", "busy", "closed", "failed"]
 MAX_SEED = 2**32 - 1
 
 
-class SessionCreate(BaseModel):
+class SessionCreate(RequestBody):
     """A new session: ``sim`` (ground-truth sensing) or ``robot`` (the sensing layer's noise
     model between the rig and the controller), on the tower built from ``seed``."""
-
-    model_config = ConfigDict(extra="forbid")
 
     kind: SessionKindName = "sim"
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
@@ -228,10 +260,8 @@ JobKind = Literal["exploration", "training", "game", "evaluation"]
 JobStatus = Literal["queued", "running", "finished", "failed", "cancelled", "interrupted"]
 
 
-class ExplorationCreate(BaseModel):
+class ExplorationCreate(RequestBody):
     """Explore ``towers`` new towers from ``seed`` on session ``session_id``."""
-
-    model_config = ConfigDict(extra="forbid")
 
     session_id: RowId
     towers: int = Field(default=1, ge=1, le=100)
@@ -240,10 +270,8 @@ class ExplorationCreate(BaseModel):
     """Pushes per tower at most (None: every playable block)."""
 
 
-class TrainingCreate(BaseModel):
+class TrainingCreate(RequestBody):
     """Train HMA on stored exploration runs (no session needed)."""
-
-    model_config = ConfigDict(extra="forbid")
 
     exploration_runs: list[RowId] | None = Field(default=None, max_length=1000)
     """None or empty: every finished exploration run."""
@@ -254,10 +282,8 @@ class TrainingCreate(BaseModel):
     """ADVI iterations (None: the BNN's default, 10,000)."""
 
 
-class GamesCreate(BaseModel):
+class GamesCreate(RequestBody):
     """Play ``towers`` games from ``seed`` on session ``session_id`` with a trained model."""
-
-    model_config = ConfigDict(extra="forbid")
 
     session_id: RowId
     model: str = Field(
@@ -272,15 +298,13 @@ class GamesCreate(BaseModel):
     seed: int = Field(default=1000, ge=0, le=MAX_SEED)
     max_pushes: int | None = Field(default=None, ge=1, le=45)
     inference: Literal["window", "hmm"] = "window"
-    expected_max: bool = True
+    expected_max: Flag = True
     """Probe each tower for its movable blocks first (the score's ceiling)."""
 
 
-class EvaluationCreate(BaseModel):
+class EvaluationCreate(RequestBody):
     """The learning curve (Fig. 2B) on stored and new data: a preset (``ci`` a few minutes,
     ``full`` hours), optionally fewer methods or attempts."""
-
-    model_config = ConfigDict(extra="forbid")
 
     preset: Literal["ci", "full"] = "ci"
     methods: list[Literal["hma", "mixture", "feedforward", "ppo"]] | None = Field(default=None, min_length=1)

@@ -74,7 +74,13 @@ def test_a_session_is_created_listed_and_shown(lab: tuple[TestClient, FastAPI]) 
 
 @pytest.mark.parametrize(
     ("body", "where"),
-    [({"kind": "quantum"}, "kind"), ({"seed": -1}, "seed"), ({"seed": 2**40}, "seed"), ({"colour": "red"}, "colour")],
+    [
+        ({"kind": "quantum"}, "kind"),
+        ({"seed": -1}, "seed"),
+        ({"seed": 2**40}, "seed"),
+        ({"colour": "red"}, "colour"),
+        ({"seed": True}, "seed"),  # JSON's true is no number, whatever pydantic would make of it
+    ],
 )
 def test_bad_session_requests_say_what_is_wrong(
     lab: tuple[TestClient, FastAPI], body: dict[str, Any], where: str
@@ -99,6 +105,9 @@ def test_malformed_json_and_unknown_ids_are_4xx(lab: tuple[TestClient, FastAPI])
     assert r.status_code == 404 and "no session 999" in r.text
     r = client.post("/api/v1/jobs/explorations", json={"session_id": 1, "towers": 0})
     assert r.status_code == 422 and "towers" in r.text
+    for body in ({"session_id": 1, "max_pushes": True}, {"session_id": 1, "expected_max": 1}):
+        r = client.post("/api/v1/jobs/games", json=body)
+        assert r.status_code == 422, (body, r.text)
 
 
 def test_every_error_answer_has_the_one_documented_shape(lab: tuple[TestClient, FastAPI]) -> None:
