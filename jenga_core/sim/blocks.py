@@ -79,7 +79,8 @@ class Spread:
 
 @dataclass(frozen=True)
 class BlockSpread:
-    """Measured spread of real Jenga blocks (54 blocks, REFERENCE.md), in metres and kilograms."""
+    """Measured spread of real Jenga blocks (54 blocks; jenga_core/DECISIONS.md, "Real blocks"), in
+    metres and kilograms."""
 
     length: Spread = Spread(0.07503, 0.00028, 0.0744, 0.0757)
     width: Spread = Spread(0.02493, 0.000245, 0.02405, 0.02535)

@@ -2,8 +2,8 @@
 
 Stacking 54 wooden blocks whose heights differ by tenths of a millimetre needs stiff contacts:
 a block is loose only when the layer above rests on its neighbours, and soft-contact
-penetration of the same order as the height spread hides that (REFERENCE.md, "Tower physics
-as measured here"). These settings are the ones measured to keep the tower standing and the
+penetration of the same order as the height spread hides that (jenga_core/DECISIONS.md, "Tower
+physics settings"). These settings are the ones measured to keep the tower standing and the
 loose fraction near the real tower's; change them only with ``jenga tower stats`` at hand.
 """
 

@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 RADIUS_OF_GYRATION = 0.023
-"""Block radius of gyration (metres): turns rotations into distances (REFERENCE.md)."""
+"""Block radius of gyration (metres): turns rotations into distances (the paper's Fig. 6)."""
 
 
 @dataclass(frozen=True)
