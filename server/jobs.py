@@ -181,6 +181,7 @@ class JobManager:
         watcher = self.watcher() if job.kind == "exploration" and session is not None else None
         monitor = JobMonitor(job, self.sink, session, watcher, self.store)
         job.started_at = dt.datetime.now(dt.UTC)
+        outcome = "failed"
         try:
             if job.cancel_requested.is_set():
                 raise RunCancelled("cancelled before it started")
@@ -188,31 +189,34 @@ class JobManager:
             job.status_event()
             result = experiment.run(monitor)
             job.result = summarise(result)
-            job.status = "finished"
             if job.run_id is not None:
                 self.store.record_result(job.run_id, job.result)
+            outcome = "finished"
         except RunCancelled as exc:
-            job.status, job.error = ("interrupted", LAB_STOPPED) if job.lab_stopping else ("cancelled", str(exc))
+            outcome, job.error = ("interrupted", LAB_STOPPED) if job.lab_stopping else ("cancelled", str(exc))
         except Exception as exc:
             log.exception("job %s failed", job.id)
-            job.status, job.error = "failed", f"{type(exc).__name__}: {exc}"
+            outcome, job.error = "failed", f"{type(exc).__name__}: {exc}"
         finally:
             job.ended_at = dt.datetime.now(dt.UTC)
-            self._finish(job, session)
+            self._finish(job, session, outcome)
 
-    def _finish(self, job: Job, session: Session | None) -> None:
+    def _finish(self, job: Job, session: Session | None, outcome: str) -> None:
+        """Close the job's run as ``outcome`` says, release its session, and only then give the
+        job its terminal status: a client that sees it ended may start the next job on the
+        session at once."""
         run_id = job.run_id
         if run_id is not None:
             try:
                 recorded = self.store.get_run(run_id).status
-                if job.status == "interrupted" and recorded != db.RunStatus.INTERRUPTED:
+                if outcome == "interrupted" and recorded != db.RunStatus.INTERRUPTED:
                     self.store.close_run(run_id, db.RunStatus.INTERRUPTED, LAB_STOPPED)
                 elif recorded == db.RunStatus.RUNNING:  # it ended before it ran
-                    status = db.RunStatus.CANCELLED if job.status == "cancelled" else db.RunStatus.FAILED
+                    status = db.RunStatus.CANCELLED if outcome == "cancelled" else db.RunStatus.FAILED
                     self.store.close_run(run_id, status, job.error)
             except Exception:
                 log.exception("closing run %s of job %s", run_id, job.id)
-            self.sink.run_ended(run_id, job.status)
+            self.sink.run_ended(run_id, outcome)
             path = self.rrd_path(run_id) if self.rrd_path is not None else None
             if path is not None and path.exists():
                 try:
@@ -221,6 +225,7 @@ class JobManager:
                     log.exception("listing the recording of run %s", run_id)
         if session is not None:
             session.release(job.id)
+        job.status = outcome
         job.status_event("end")
         job.compact()
         job.ended.set()
