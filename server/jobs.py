@@ -25,7 +25,6 @@ from jenga_core.store.schema import SessionKind
 from jenga_core.store.store import TrialStore
 from server.job import Job
 from server.job_monitor import JobMonitor
-from server.job_summaries import evaluation_summary, exploration_summary, training_summary
 from server.live.events import LiveSink
 from server.ops.memory import release_freed_memory
 from server.sessions import Session
@@ -40,9 +39,6 @@ __all__ = [
     "JobManager",
     "Summarise",
     "UnknownJob",
-    "evaluation_summary",
-    "exploration_summary",
-    "training_summary",
 ]
 
 log = logging.getLogger(__name__)
