@@ -1,5 +1,5 @@
 """Recording explorations and games into the store as they happen: one transaction per push
-(and one for a push's beliefs)."""
+(and one for a push's beliefs, one for each belief over the tower)."""
 
 from __future__ import annotations
 
@@ -27,6 +27,11 @@ class StoreRecorder:
         self._ordinal = 0
         self.last_push: int | None = None
 
+    @property
+    def pushes(self) -> int:
+        """Pushes recorded so far on the current tower."""
+        return self._ordinal
+
     def current_tower(self) -> int:
         if self.tower_id is None:
             raise RuntimeError("a push was recorded before its tower")
@@ -50,7 +55,8 @@ class StoreRecorder:
 
 class GameRecorder:
     """A game listener that writes each game's tower, pushes (with samples), the belief over
-    concepts after every sample, extractions and the game's score to a :class:`TrialStore`."""
+    concepts after every sample, extractions, the belief over the tower before the first push and
+    after each one (when the game chooses by one) and the game's score to a :class:`TrialStore`."""
 
     def __init__(self, store: TrialStore, run_id: int, concept_names: tuple[str, ...]) -> None:
         self._towers = StoreRecorder(store, run_id)
@@ -72,6 +78,10 @@ class GameRecorder:
 
     def extracted(self, record: ExtractionRecord) -> None:
         self._towers.extracted(record)
+
+    def believed(self, loose: np.ndarray) -> None:
+        """The belief over the tower, kept with the game's tower and its pushes so far."""
+        self.store.add_tower_belief(self.run_id, self._towers.current_tower(), self._towers.pushes, loose)
 
     def game_ended(self, record: GameRecord) -> None:
         tower_id = self._towers.current_tower()

@@ -196,6 +196,24 @@ class Belief(Base):
     probabilities: Mapped[bytes] = mapped_column(LargeBinary)
 
 
+class TowerBelief(Base):
+    """A game's belief over its tower after ``pushes`` of its pushes (0: before the first):
+    P(loose) of each block by index (layer-major, ``3 * layer + position``) as one little-endian
+    float64 blob, NaN where nothing is believed (the layers above the playable ones)."""
+
+    __tablename__ = "tower_beliefs"
+    __table_args__ = (
+        UniqueConstraint("tower_id", "pushes"),
+        Index("ix_tower_beliefs_run_tower_pushes", "run_id", "tower_id", "pushes"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id"))
+    tower_id: Mapped[int] = mapped_column(ForeignKey("towers.id"))
+    pushes: Mapped[int] = mapped_column(Integer)
+    loose: Mapped[bytes] = mapped_column(LargeBinary)
+
+
 class ModelArtifact(Base):
     """A trained model's file, its content hash and what it was trained on."""
 

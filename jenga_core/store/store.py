@@ -48,14 +48,24 @@ from jenga_core.store.run_info import (
 )
 from jenga_core.store.run_query import count_query, page_query, param_text, run_conditions
 from jenga_core.store.samples import F8, SampleArrays, pack_samples, read_samples, samples_frame, write_parquet
+from jenga_core.store.tower_beliefs import TowerBeliefRow, pack_loose, tower_beliefs
 from jenga_core.store.writing import PushWriter, WriteLock
 
 PROBABILITY_TOLERANCE = 1e-6
 """How far from one a stored belief's probabilities may sum (absolute, dimensionless)."""
 
-__all__ = ["RunInUseError", "RunInfo", "StoreError", "StoreUnavailable", "TrialStore", "UnknownRunError"]
-"""What callers import from here: the store, and the errors and run record its methods raise
-and return (defined in :mod:`jenga_core.store.errors` and :mod:`jenga_core.store.run_info`)."""
+__all__ = [
+    "RunInUseError",
+    "RunInfo",
+    "StoreError",
+    "StoreUnavailable",
+    "TowerBeliefRow",
+    "TrialStore",
+    "UnknownRunError",
+]
+"""What callers import from here: the store, and the errors and records its methods raise and
+return (defined in :mod:`jenga_core.store.errors`, :mod:`jenga_core.store.run_info` and
+:mod:`jenga_core.store.tower_beliefs`)."""
 
 DEPENDENCY_PARAMS = ("model_run", "exploration_runs", "evaluation_run", "pool_run")
 """Parameters that name the runs a run depends on."""
@@ -344,7 +354,7 @@ class TrialStore:
             if run.status in (db.RunStatus.RUNNING, db.RunStatus.QUEUED):
                 raise StoreError(f"run {run_id} is {run.status.value}: cancel it before deleting it")
             tables = (db.RunSummary, db.RunResult, db.ParamLeaf, db.Belief, db.Metric, db.ModelArtifact, db.Game)
-            for table in (*tables, db.Sample, db.Extraction, db.Push):
+            for table in (*tables, db.TowerBelief, db.Sample, db.Extraction, db.Push):
                 s.execute(delete(table).where(table.run_id == run_id))
             s.execute(delete(db.Tower).where(db.Tower.run_id == run_id))
             s.delete(run)
@@ -426,7 +436,34 @@ class TrialStore:
                 for i, row in zip(sample_ids, p, strict=True)
             )
 
+    def add_tower_belief(self, run_id: int, tower_id: int, pushes: int, loose: np.ndarray) -> int:
+        """A game's belief over its tower ``tower_id`` after ``pushes`` of its pushes (0: before
+        the first): P(loose) by block index, NaN where nothing is believed; once per tower and
+        ``pushes``, while the run is running. Returns the row's id."""
+        blob = pack_loose(loose)
+        if pushes < 0:
+            raise StoreError(f"pushes so far cannot be negative, got {pushes}")
+        with self._write, Session(self.engine) as s, s.begin():
+            self._require_run(s, run_id, running=True)
+            tower = s.get(db.Tower, tower_id)
+            if tower is None or tower.run_id != run_id:
+                raise StoreError(f"run {run_id} has no tower {tower_id}")
+            kept = select(db.TowerBelief.id).where(db.TowerBelief.tower_id == tower_id, db.TowerBelief.pushes == pushes)
+            if s.scalar(kept) is not None:
+                raise StoreError(f"tower {tower_id} already has its belief after {pushes} pushes")
+            row = db.TowerBelief(run_id=run_id, tower_id=tower_id, pushes=pushes, loose=blob)
+            s.add(row)
+            s.flush()
+            return row.id
+
     # -- reading ------------------------------------------------------------------------
+    def tower_beliefs(self, run_id: int) -> list[TowerBeliefRow]:
+        """The run's tower beliefs (games that chose their blocks by one), by tower and then
+        pushes, each with the push it heard last; empty for a run without any."""
+        with Session(self.engine) as s:
+            self._require_run(s, run_id)
+            return tower_beliefs(s, run_id)
+
     def push_beliefs(self, run_id: int) -> list[PushBeliefs]:
         """The beliefs recorded along each push of the run (the paper's Fig. 5 for every push),
         pushes in recorded order; pushes without beliefs are left out."""
