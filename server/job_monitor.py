@@ -1,5 +1,7 @@
 """The monitor of a job: what an experiment tells as it runs (progress, phases, each new tower,
-each push step) goes to the job's event stream, the session's live state and the live viewers.
+each push step) goes to the job's event stream, the session's live state and the live viewers;
+a game's belief over its tower goes to the viewers that show it (viser colours the session's
+blocks by it).
 
 Where no model steers the pushes (an exploration), a watching model's belief is computed for
 the people watching; it does not steer the push. While the job runs its progress is kept now
@@ -12,6 +14,8 @@ import logging
 import time
 from dataclasses import replace
 
+import numpy as np
+
 from jenga_core.concepts.concept import Concept
 from jenga_core.experiments.monitor import StepInfo
 from jenga_core.inference.belief import ConceptInference, OnlineBelief
@@ -20,7 +24,7 @@ from jenga_core.sim.tower import TowerSim
 from jenga_core.store.errors import StoreError
 from jenga_core.store.store import TrialStore
 from server.job import Job
-from server.live.events import LiveSink, SampleEvent
+from server.live.events import LiveSink, SampleEvent, tower_belief_sinks
 from server.sessions import Session
 
 log = logging.getLogger(__name__)
@@ -127,6 +131,19 @@ class JobMonitor:
                 "belief_source": info_source,
             },
         )
+
+    def believed(self, loose: np.ndarray) -> None:
+        """The game's belief over its tower (on the worker that plays it): a copy to each viewer
+        that shows it, for this session's tower. A viewer that fails is logged, never raised
+        into the game."""
+        if self.session is None:
+            return
+        shown = np.array(loose, dtype=np.float64)
+        for sink in tower_belief_sinks(self.sink):
+            try:
+                sink.tower_belief(str(self.session.id), shown)
+            except Exception:
+                log.exception("tower-belief sink %s failed", type(sink).__name__)
 
     def stop_requested(self) -> bool:
         return self.job.cancel_requested.is_set()

@@ -32,7 +32,8 @@ class SampleCounter:
 
 class GamesRecorder(GameRecorder):
     """A game series' recorder: each push into the store, its ordinal within the run, the
-    perceived-state error of each push (PERCEPTION_KEYS) when an observer sees, a stop check."""
+    perceived-state error of each push (PERCEPTION_KEYS) when an observer sees, a stop check;
+    each belief over the tower into the store and on to the monitor (the live view)."""
 
     def __init__(
         self,
@@ -59,6 +60,10 @@ class GamesRecorder(GameRecorder):
             self._log_perception(self.counter.value)
         self.counter.add()
         check_stop(self.monitor)
+
+    def believed(self, loose: np.ndarray) -> None:
+        super().believed(loose)
+        self.monitor.believed(loose)
 
     def _log_perception(self, push: int) -> None:
         """The RMS error of the push's perceived states against the truth (PERCEPTION_KEYS)."""

@@ -55,6 +55,11 @@ class Monitor(Protocol):
     def stepped(self, info: StepInfo) -> None:
         """A push step (called from the worker that steps the sim)."""
 
+    def believed(self, loose: np.ndarray) -> None:
+        """A game's belief over its tower, when it chooses its blocks by one: P(loose) by block
+        index (3 * layers,), NaN where none; before the first push and after every turn (called
+        from the worker that plays it; the array is the game's own: copy what is kept)."""
+
     def stop_requested(self) -> bool:
         """True once the experiment should stop (it raises :class:`RunCancelled`)."""
 
@@ -75,6 +80,9 @@ class QuietMonitor:
         return None
 
     def stepped(self, info: StepInfo) -> None:
+        return None
+
+    def believed(self, loose: np.ndarray) -> None:
         return None
 
     def stop_requested(self) -> bool:

@@ -116,8 +116,24 @@ class CameraSink(Protocol):
         """A camera image of a running run (return quickly; never raise)."""
 
 
+@runtime_checkable
+class TowerBeliefSink(Protocol):
+    """A live viewer that shows a game's belief over its tower (viser colours the blocks)."""
+
+    def tower_belief(self, session_id: str, loose: np.ndarray) -> None:
+        """That session's game believes ``loose``: P(loose) by block index (3 * layers,), NaN
+        where nothing is believed (return quickly; never raise)."""
+
+
 def camera_sinks(sink: object) -> list[CameraSink]:
     """The camera sinks behind ``sink``: itself if it is one, else those of a fan-out's ``sinks``."""
     if isinstance(sink, CameraSink):
         return [sink]
     return [s for s in getattr(sink, "sinks", ()) if isinstance(s, CameraSink)]
+
+
+def tower_belief_sinks(sink: object) -> list[TowerBeliefSink]:
+    """The tower-belief sinks behind ``sink``: itself if it is one, else those of a fan-out's ``sinks``."""
+    if isinstance(sink, TowerBeliefSink):
+        return [sink]
+    return [s for s in getattr(sink, "sinks", ()) if isinstance(s, TowerBeliefSink)]

@@ -6,7 +6,10 @@ batched mesh of unit cubes scaled to each block's size (one message per frame fo
 tower, where one box node per block costs ~100 messages), the finger as a sphere, an outline
 around the pushed block and a label with the session id. Frames are kept latest-only per
 session and pushed by one publisher thread at most ``max_rate`` times a second per session, so
-the physics threads only copy a reference and return.
+the physics threads only copy a reference and return. While a game chooses its blocks by a
+belief over the tower, each block is coloured by its P(loose) (:meth:`ViserView.tower_belief`:
+red stuck, amber unsure, green loose; blocks without a belief keep their wood), recoloured by
+the same publisher.
 
 Positions are metres in the world frame of each session's simulation; the viewer adds the slot
 offset by translating the session node.
@@ -20,6 +23,7 @@ import re
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +58,9 @@ def _hex_rgb(colour: str) -> RGB:
     return (int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16))
 
 
+HALF = 0.5
+"""The middle of the tower belief's ramp (the P(loose) it shows as ``unsure``)."""
+
 DEFAULT_CAMERA = ((0.55, -0.6, 0.45), (0.0, 0.0, 0.13))
 """The camera's position and look-at point (metres) that frame the first slot's tower."""
 
@@ -76,6 +83,10 @@ class ViserViewConfig:
     concept_colours: dict[Concept, RGB] = field(
         default_factory=lambda: {c: _hex_rgb(CONCEPT_COLOURS[c]) for c in Concept}
     )
+    stuck: RGB = (220, 38, 38)
+    unsure: RGB = (234, 179, 8)
+    loose: RGB = (22, 163, 74)
+    """The tower belief's ramp: P(loose) 0 is ``stuck``, 0.5 ``unsure``, 1 ``loose``, linear between."""
     label_height: float = 0.03
     """Metres above the tower's top where its label sits."""
 
@@ -118,8 +129,16 @@ class _Tower:
     last_push: float = -np.inf
     last_stamp: float | None = None
     sent: int = 0
-    colour_key: tuple[int | None, RGB | None] = (None, None)
+    colour_key: tuple[int | None, RGB | None, int] = (None, None, 0)
     outlined: int | None = None
+    pushed_colour: RGB | None = None
+    """The colour of the block being pushed (``outlined``), when one is."""
+    loose: np.ndarray | None = None
+    """The game's belief over the tower (P(loose) by block), if it keeps one."""
+    beliefs: int = 0
+    """How many beliefs :attr:`loose` has taken (the colours follow the latest)."""
+    recolour: bool = False
+    """A belief came that the blocks do not show yet."""
 
 
 class ViserView:
@@ -208,13 +227,22 @@ class ViserView:
     def wait_until_sent(self, session_id: str, stamp: float, timeout: float) -> bool:
         """Wait (at most ``timeout`` seconds) until a frame stamped ``stamp`` or later of that
         session was pushed; False on timeout or if the session is gone."""
+        return self._wait_for(session_id, lambda t: t.last_stamp is not None and t.last_stamp >= stamp, timeout)
+
+    def wait_until_coloured(self, session_id: str, beliefs: int, timeout: float) -> bool:
+        """Wait (at most ``timeout`` seconds) until that session's blocks show the colours of its
+        current tower's ``beliefs``-th belief (:meth:`tower_belief`) or a later one; False on
+        timeout or if the session is gone."""
+        return self._wait_for(session_id, lambda t: t.colour_key[2] >= beliefs, timeout)
+
+    def _wait_for(self, session_id: str, done: Callable[[_Tower], bool], timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         with self._lock:
             while True:
                 tower = self._towers.get(session_id)
                 if tower is None or self._closed:
                     return False
-                if tower.last_stamp is not None and tower.last_stamp >= stamp:
+                if done(tower):
                     return True
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -282,6 +310,23 @@ class ViserView:
                 self._sent.notify_all()
         except Exception:
             log.exception("viser view: could not remove session %s", session_id)
+
+    def tower_belief(self, session_id: str, loose: np.ndarray) -> None:
+        """Colour the session's blocks by ``loose`` (P(loose) by block index, NaN: the wood):
+        kept as the latest and drawn by the publisher, as a frame is."""
+        try:
+            shown = np.array(loose, dtype=np.float64).ravel()
+            with self._lock:
+                tower = self._towers.get(session_id)
+                if tower is None or self._closed:
+                    return
+                if shown.shape != (tower.n_blocks,):
+                    log.warning("viser view: a belief of %d blocks for a tower of %d", len(shown), tower.n_blocks)
+                    return
+                tower.loose, tower.beliefs, tower.recolour = shown, tower.beliefs + 1, True
+                self._changed.notify_all()
+        except Exception:
+            log.exception("viser view: dropped a tower belief of session %s", session_id)
 
     def run_started(self, run_id: int, kind: str, session_id: str | None) -> None:
         """Nothing: the 3D view follows frames only."""
@@ -355,7 +400,7 @@ class ViserView:
                 due: list[_Tower] = []
                 wait: float | None = None
                 for tower in self._towers.values():
-                    if tower.pending is None:
+                    if tower.pending is None and not tower.recolour:
                         continue
                     left = tower.last_push + interval - now
                     if left <= 0:
@@ -382,14 +427,17 @@ class ViserView:
         # a stream at the rate cap would drift to a whole interval of lag.
         due = tower.last_push + 1.0 / self.config.max_rate
         tower.last_push = due if now - due < 1.0 / self.config.max_rate else now
-        if frame is None:
-            return
+        if frame is not None:
+            try:
+                self._push(tower, frame)
+            except Exception:
+                log.exception("viser view: could not push a frame to %s", tower.node)
+            tower.last_stamp = frame.stamp
+            tower.sent += 1
         try:
-            self._push(tower, frame)
+            self._recolour(tower)
         except Exception:
-            log.exception("viser view: could not push a frame to %s", tower.node)
-        tower.last_stamp = frame.stamp
-        tower.sent += 1
+            log.exception("viser view: could not colour the blocks of %s", tower.node)
 
     def _push(self, tower: _Tower, frame: TowerFrame) -> None:
         n = tower.n_blocks
@@ -405,13 +453,7 @@ class ViserView:
             tower.finger.position = finger
             tower.finger.visible = True
         pushed = frame.pushed if frame.pushed is not None and 0 <= frame.pushed < n else None
-        key = (pushed, None if pushed is None else self._pushed_colour(frame.belief))
-        if key != tower.colour_key:
-            colours = tower.base_colours.copy()
-            if pushed is not None and key[1] is not None:
-                colours[pushed] = key[1]
-            tower.blocks.batched_colors = colours
-            tower.colour_key = key
+        tower.pushed_colour = None if pushed is None else self._pushed_colour(frame.belief)
         if pushed is None:
             tower.outline.visible = False
         else:
@@ -422,6 +464,32 @@ class ViserView:
             tower.outline.wxyz = quaternions[pushed]
             tower.outline.visible = True
         tower.outlined = pushed
+
+    def _recolour(self, tower: _Tower) -> None:
+        """Send the blocks' colours if they changed: the wood, or each block's P(loose) on the
+        belief's ramp; the pushed block in its own colour over either."""
+        tower.recolour = False
+        pushed = tower.outlined
+        key = (pushed, tower.pushed_colour, tower.beliefs)
+        if key == tower.colour_key:
+            return
+        colours = tower.base_colours.copy()
+        if tower.loose is not None:
+            known = ~np.isnan(tower.loose)
+            colours[known] = self.loose_colours(tower.loose[known])
+        if pushed is not None and tower.pushed_colour is not None:
+            colours[pushed] = tower.pushed_colour
+        tower.blocks.batched_colors = colours
+        tower.colour_key = key
+
+    def loose_colours(self, loose: np.ndarray) -> np.ndarray:
+        """Each P(loose) of ``loose`` (n,) on the ramp: (n, 3) 0-255 RGB, stuck to unsure to loose."""
+        cfg = self.config
+        p = np.clip(np.asarray(loose, dtype=np.float64), 0.0, 1.0)[:, None]
+        stuck, unsure, loose_end = (np.array(c, dtype=np.float64) for c in (cfg.stuck, cfg.unsure, cfg.loose))
+        low = stuck + (unsure - stuck) * (2 * p)
+        high = unsure + (loose_end - unsure) * (2 * p - 1)
+        return np.rint(np.where(p < HALF, low, high)).astype(np.uint8)
 
     def _pushed_colour(self, belief: np.ndarray | None) -> RGB:
         """The highlight colour with no belief, else the most likely concept's colour."""

@@ -187,13 +187,18 @@ def test_frames_between_pushes_are_dropped() -> None:
         np.testing.assert_allclose(shown, burst[-1].positions, atol=1e-6)
 
 
+def _opened(view: ViserView, session: str) -> tuple[list[BlockBox], np.ndarray]:
+    """A session's tower shown with one frame: its boxes and the colours it starts with."""
+    boxes = _boxes()
+    view.session_opened(session, boxes, 0.005)
+    _show(view, session, _frame(len(boxes)))
+    return boxes, _colours(view, session).copy()
+
+
 def test_the_pushed_block_is_coloured_by_the_belief(view: ViserView) -> None:
     cfg = view.config
-    boxes = _boxes()
+    boxes, base = _opened(view, "s")
     n = len(boxes)
-    view.session_opened("s", boxes, 0.005)
-    _show(view, "s", _frame(n))
-    base = _colours(view, "s").copy()
     outline = view.server.scene.get_handle_by_name("/sessions/s/pushed")
     assert isinstance(outline, BoxHandle)
     assert not outline.visible
@@ -218,12 +223,48 @@ def test_the_pushed_block_is_coloured_by_the_belief(view: ViserView) -> None:
     assert not outline.visible
 
 
+def test_the_tower_belief_colours_the_blocks_it_knows(view: ViserView) -> None:
+    cfg = view.config
+    boxes, base = _opened(view, "s")
+    n = len(boxes)
+    ramp = view.loose_colours(np.array([0.0, 0.5, 1.0, 0.25]))
+    assert [tuple(c) for c in ramp[:3]] == [cfg.stuck, cfg.unsure, cfg.loose]
+    assert tuple(ramp[3]) == tuple(round((a + b) / 2) for a, b in zip(cfg.stuck, cfg.unsure, strict=True))
+
+    loose = np.linspace(0.0, 1.0, n)
+    loose[-3:] = np.nan  # the top layer: nothing believed
+    view.tower_belief("s", loose)  # no frame follows: the belief alone is drawn
+    assert view.wait_until_coloured("s", 1, WAIT)
+    colours = _colours(view, "s")
+    np.testing.assert_array_equal(colours[:-3], view.loose_colours(loose[:-3]))
+    np.testing.assert_array_equal(colours[-3:], base[-3:])
+
+    _show(view, "s", _frame(n, pushed=4))  # the pushed block keeps its own colour over the belief
+    colours = _colours(view, "s")
+    assert tuple(colours[4]) == cfg.highlight
+    np.testing.assert_array_equal(
+        np.delete(colours, 4, axis=0)[:-3], np.delete(view.loose_colours(loose[:-3]), 4, axis=0)
+    )
+
+    view.tower_belief("s", np.full(n - 1, 0.5))  # the wrong size, and an unknown session: ignored
+    view.tower_belief("nobody", loose)
+    view.tower_belief("s", np.full(n, 1.0))
+    assert view.wait_until_coloured("s", 2, WAIT)
+    assert {tuple(c) for c in np.delete(_colours(view, "s"), 4, axis=0)} == {cfg.loose}
+
+    view.session_opened("s", boxes, 0.005)  # a new tower starts without a belief
+    _show(view, "s", _frame(n))
+    np.testing.assert_array_equal(_colours(view, "s"), base)
+    assert not view.wait_until_coloured("s", 1, 0.05)
+
+
 def test_the_concept_colours_are_distinct_and_not_the_wood() -> None:
     cfg = ViserViewConfig()
     colours = [cfg.concept_colours[c] for c in Concept]
     assert len(set(colours)) == len(Concept)
     assert cfg.wood not in colours
     assert cfg.highlight not in colours
+    assert len({cfg.stuck, cfg.unsure, cfg.loose, cfg.wood, cfg.highlight}) == 5
 
 
 def test_session_closed_removes_the_tower(view: ViserView) -> None:
