@@ -3,11 +3,24 @@
 from __future__ import annotations
 
 import datetime as dt
+import re
 import typing
 from typing import Annotated, Any, Literal
 
 from fastapi import Path, Query
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, ValidationInfo, field_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from jenga_core.game.belief_choice import BeliefChoiceConfig
+from jenga_core.game.choice import Choice
 
 MAX_ROW_ID = 2**53 - 1
 """The largest id (and offset) the API takes: within SQLite's 64-bit integers, and exact as a
@@ -64,7 +77,8 @@ class RequestBody(BaseModel):
     @classmethod
     def _numbers_are_not_truth_values(cls, value: object, info: ValidationInfo) -> object:
         field = cls.model_fields.get(info.field_name or "")
-        if field is None or int not in _int_leaves(field.annotation) or bool in _int_leaves(field.annotation):
+        kinds = set() if field is None else _int_leaves(field.annotation)
+        if not kinds & {int, float} or bool in kinds:
             return value
         items = value if isinstance(value, list) else [value]
         if any(isinstance(item, bool) for item in items):
@@ -139,6 +153,25 @@ class PushBeliefsOut(BaseModel):
     concepts: list[str]
     steps: list[int]
     probabilities: list[list[float]]
+
+
+class TowerBeliefOut(BaseModel):
+    """A game's belief over its tower after ``pushes`` of its pushes (0: before the first), when
+    it chose its blocks by one."""
+
+    tower_id: int
+    tower_seed: int
+    """The seed the game's tower was built from."""
+    pushes: int
+    """Pushes of the game before this belief (the k of "after k pushes")."""
+    loose: list[float | None]
+    """P(loose) of each block by index, layer-major (``3 * layer + position``: left, middle,
+    right), null where nothing is believed (the layers above the playable ones)."""
+    pushed: list[int] | None = Field(min_length=2, max_length=2)
+    """(layer, position) of the game's push number ``pushes``, the last one this belief heard;
+    null before the first."""
+    pushed_end: str | None
+    """How that push ended (``extractable``, ``max_force``, ...)."""
 
 
 class MetricPoint(BaseModel):
@@ -282,8 +315,31 @@ class TrainingCreate(RequestBody):
     """ADVI iterations (None: the BNN's default, 10,000)."""
 
 
+class ChoiceConfigIn(RequestBody):
+    """How the belief choice weighs the blocks (``jenga_core.game.belief_choice.BeliefChoiceConfig``)."""
+
+    info_weight: float = Field(default=BeliefChoiceConfig.info_weight, ge=0, allow_inf_nan=False)
+    """Weight (per nat) on what a push teaches about the other blocks of its layer."""
+    min_loose: float = Field(default=BeliefChoiceConfig.min_loose, ge=0, le=1, allow_inf_nan=False)
+    """The P(loose) below which a block is not worth a push: the game ends when no untried block
+    reaches it (0: every block is pushed in the end)."""
+
+
+HMA_MODEL = r"^(shipped|[0-9]{1,12})$"
+"""The models that choose by a tower belief: the shipped one or a training run's (not the oracle
+or the exploration policy, which play in random order)."""
+
+
 class GamesCreate(RequestBody):
     """Play ``towers`` games from ``seed`` on session ``session_id`` with a trained model."""
+
+    model_config = ConfigDict(
+        # stated in the schema too, so a client that follows it is never refused for it
+        json_schema_extra={
+            "if": {"properties": {"choice": {"const": "belief"}}, "required": ["choice"]},
+            "then": {"properties": {"model": {"pattern": HMA_MODEL}}},
+        }
+    )
 
     session_id: RowId
     model: str = Field(
@@ -300,6 +356,19 @@ class GamesCreate(RequestBody):
     inference: Literal["window", "hmm"] = "window"
     expected_max: Flag = True
     """Probe each tower for its movable blocks first (the score's ceiling)."""
+    choice: Choice = "random"
+    """How each game picks its blocks: the paper's uniform draw (``random``), or by the model's
+    belief over the tower (``belief``: its folder's ``tower_belief.json``; an HMA model on a sim
+    session); the belief is recorded with the run and colours the live tower."""
+    choice_config: ChoiceConfigIn | None = None
+    """With ``choice`` belief: how it weighs the blocks (None: the defaults); a random choice
+    weighs nothing and leaves it unused."""
+
+    @model_validator(mode="after")
+    def _belief_needs_a_model(self) -> GamesCreate:
+        if self.choice == "belief" and not re.match(HMA_MODEL, self.model):
+            raise ValueError(f"choice 'belief' needs a model (shipped or a training run's id), not {self.model!r}")
+        return self
 
 
 class EvaluationCreate(RequestBody):

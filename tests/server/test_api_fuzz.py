@@ -217,8 +217,15 @@ def test_sequences_create_a_session_start_a_job_cancel_it_and_delete(app: FastAP
     assert seen.requests["DELETE /api/v1/runs/{run_id}"] > 0 and seen.requests["POST /api/v1/jobs/{job_id}/cancel"] > 0
 
 
-DATA_REFUSALS = (r"^no run with id \d+$", r"^\d+ samples asked for, the runs .* have only \d+$", r"^run \d+ is an? ")
-"""Why a request its schema allows may still be refused: what it names is not in the database."""
+DATA_REFUSALS = (
+    r"^no run with id \d+$",
+    r"^\d+ samples asked for, the runs .* have only \d+$",
+    r"^run \d+ is an? ",
+    r"^run \d+ has no HMA model",
+    r"^no tower belief at ",
+)
+"""Why a request its schema allows may still be refused: what it names is not in the database
+(or its model has no tower belief to choose by)."""
 
 
 @pytest.mark.parametrize("label", ["POST /api/v1/jobs/games", "POST /api/v1/jobs/trainings"])

@@ -21,10 +21,12 @@ from jenga_core.experiments.play import Games, PlayRequest
 from jenga_core.experiments.players import model_folder, player_for
 from jenga_core.experiments.summary import games_summary
 from jenga_core.experiments.train import Training, TrainRequest
+from jenga_core.game.belief_choice import BeliefChoiceConfig
 from server.api.deps import JobsDep, SessionsDep, SettingsDep, StoreDep
 from server.api.location import located, set_location
 from server.api.schemas import (
     MAX_ROW_ID,
+    ChoiceConfigIn,
     ErrorOut,
     EvaluationCreate,
     ExplorationCreate,
@@ -103,12 +105,15 @@ def start_games(
 ) -> JobOut:
     """Play ``towers`` games with a trained model (``shipped`` or a training run's id) on a
     session; a robot session's controller sees and feels (the rig camera segmented and tracked,
-    the filtered force), its camera images streamed to rerun; games are scored on the simulation."""
+    the filtered force), its camera images streamed to rerun; games are scored on the simulation.
+    With ``choice`` belief (a sim session) the games pick their blocks by the model's belief over
+    the tower (400 when its folder has no ``tower_belief.json``)."""
     session = sessions.get(body.session_id)
     robot = session.kind == "robot"
     player = player_for(body.model)
     if player != "hma" and robot:
         raise HTTPException(400, f"the {player} player plays simulated towers on their true state: use a sim session")
+    choice_config = _choice_config(body, robot)
     folder, model_run = model_folder(store, body.model, settings.shipped_model) if player == "hma" else (None, None)
     play = PlayRequest(
         model_dir=folder,
@@ -119,10 +124,22 @@ def start_games(
         inference=body.inference,
         expected_max=body.expected_max,
         model_run=model_run,
+        choice=body.choice,
+        choice_config=choice_config,
         **(robot_play_fields(settings) if robot else {}),
     )
     games = Games(store, play, camera=session.camera if robot else None, camera_every=settings.camera_every)
     return start("game", body, games, games_summary, session)
+
+
+def _choice_config(body: GamesCreate, robot: bool) -> BeliefChoiceConfig:
+    """The belief choice's weights the request asks for (a random choice weighs nothing); 400 for
+    a belief choice on a robot session, whose games choose at random."""
+    if body.choice == "random":
+        return BeliefChoiceConfig()
+    if robot:
+        raise HTTPException(400, "the belief choice plays sim sessions (a robot's games choose at random)")
+    return BeliefChoiceConfig(**(body.choice_config or ChoiceConfigIn()).model_dump())
 
 
 @router.post("/evaluations", status_code=202, response_model=JobOut, responses=_STARTED)

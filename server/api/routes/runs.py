@@ -39,6 +39,7 @@ from server.api.schemas import (
     RunOut,
     RunPage,
     SamplePage,
+    TowerBeliefOut,
 )
 from server.jobs import RECORDING_KIND
 
@@ -310,6 +311,24 @@ def get_dependents(store: StoreDep, run_id: IdPath) -> list[RunOut]:
 def get_beliefs(store: StoreDep, run_id: IdPath) -> list[PushBeliefsOut]:
     """The belief over the concepts along each push of the run (the paper's Fig. 5, every push)."""
     return [PushBeliefsOut.model_validate(asdict(b)) for b in store.push_beliefs(run_id)]
+
+
+@router.get("/{run_id}/tower-beliefs", response_model=list[TowerBeliefOut], responses=_NOT_FOUND)
+def get_tower_beliefs(store: StoreDep, run_id: IdPath) -> list[TowerBeliefOut]:
+    """The belief over each game's tower (P(loose) of every block) before its first push and
+    after each one, by tower and then pushes, for games that chose their blocks by it; an empty
+    list for a run without any."""
+    return [
+        TowerBeliefOut(
+            tower_id=b.tower_id,
+            tower_seed=b.tower_seed,
+            pushes=b.pushes,
+            loose=[None if math.isnan(p) else p for p in b.loose],
+            pushed=None if b.pushed is None else list(b.pushed),
+            pushed_end=b.pushed_end,
+        )
+        for b in store.tower_beliefs(run_id)
+    ]
 
 
 @router.delete(
