@@ -1,16 +1,18 @@
 // #/runs/{id}: one run. Its facts and parameters, what its job found (while the server remembers
-// the job), game scores, metrics plotted, its pushes and samples, extractions, artifacts, plots
-// and its rerun recording.
+// the job), game scores, metrics plotted, a belief-choice game's tower belief, its pushes and
+// samples, extractions, artifacts, plots and its rerun recording.
 
 import { api, API } from "../api.js";
 import { h, fill, pill, facts, num, when, duration, table, card, errorBox } from "../dom.js";
 import { CONCEPT_COLOURS, lineChart } from "../charts.js";
 import { selected } from "./runs.js";
+import { towerBeliefsView } from "../tower_belief.js";
 
 const SAMPLE_PAGE = 2000;
 const RECORDING_PATH = "/api/v1/runs/{run_id}/recording.rrd";
 const REPLAY_PATH = "/api/v1/runs/{run_id}/replay";
 const ARTIFACT_FILE_PATH = "/api/v1/runs/{run_id}/artifacts/{artifact_id}";
+const TOWER_BELIEFS_PATH = "/api/v1/runs/{run_id}/tower-beliefs";
 /** What each figure artifact shows, as its caption (a training's Fig. 3; an evaluation's figures). */
 const FIGURE_NAMES = {
   "figure/fig3": "The concepts as clusters of the training samples (Fig. 3)",
@@ -181,6 +183,9 @@ export function render(root, route, lab) {
     const pushing = run.kind === "exploration" || run.kind === "game";
     const nextSlot = h("div", { testid: "run-next" });
     const beliefsSlot = h("div", { testid: "run-beliefs" });
+    // shown once the run turns out to have a tower belief (games that chose their blocks by one)
+    const towerSlot = h("div", { testid: "run-tower-beliefs" });
+    const towerCard = card("Belief over the tower: P(loose) of each block", { testid: "run-tower-beliefs-card", hidden: true }, towerSlot);
     fill(
       body,
       deleteMsg,
@@ -212,6 +217,7 @@ export function render(root, route, lab) {
         card("What it found", {}, jobSlot, scoresSlot),
       ),
       card("Metrics", {}, metricsSlot),
+      run.kind === "game" ? towerCard : null,
       run.kind === "game" ? card("Belief over concepts along each push (Fig. 5)", {}, beliefsSlot) : null,
       pushing ? card("Pushes and samples", {}, samplesSlot) : null,
       pushing
@@ -238,6 +244,7 @@ export function render(root, route, lab) {
 
     drawNext(run, nextSlot);
     if (run.kind === "game") drawBeliefs(run, beliefsSlot);
+    if (run.kind === "game" && lab.schemas.has(TOWER_BELIEFS_PATH)) drawTowerBeliefs(run, towerCard, towerSlot);
     drawJob(run, jobSlot);
     drawMetrics(run, metricsSlot);
     if (pushing) {
@@ -321,6 +328,19 @@ export function render(root, route, lab) {
       showPush(pushes[0]);
     } catch (err) {
       fill(slot, errorBox(err.message));
+    }
+  }
+
+  /** A game's belief over each tower after every push, when it chose its blocks by one. */
+  async function drawTowerBeliefs(run, cardEl, slot) {
+    try {
+      const view = towerBeliefsView(await api(`/runs/${run.id}/tower-beliefs`));
+      if (stopped || !view) return;
+      fill(slot, view);
+      cardEl.hidden = false;
+    } catch (err) {
+      fill(slot, errorBox(err.message));
+      cardEl.hidden = false;
     }
   }
 

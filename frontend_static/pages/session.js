@@ -123,6 +123,7 @@ export function render(root, route, lab) {
       { name: "seed", label: "Seed" },
       { name: "max_pushes", label: "Max pushes / tower", placeholder: "until the tower falls" },
       { name: "inference", label: "Inference" },
+      { name: "choice", label: "Block choice", hint: "random (the paper's), or by the model's belief over the tower" },
       { name: "expected_max", label: "Probe the expected maximum first" },
     ],
     onSubmit: async (body) => follow(await api("/jobs/games", { method: "POST", body })),
@@ -153,7 +154,7 @@ export function render(root, route, lab) {
       card(
         "Tower (viser)",
         { testid: "viser-card" },
-        h("p", { class: "muted small" }, "Every live session's tower, side by side; the pushed block is highlighted."),
+        h("p", { class: "muted small" }, "Every live session's tower, side by side; the pushed block is highlighted; a game choosing by the tower belief colours each block by its P(loose), red stuck to green loose."),
         // viser's camera frames this session's tower once the lab says where it stands
         viserViewer,
       ),

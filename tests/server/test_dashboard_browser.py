@@ -3,7 +3,8 @@ real server (uvicorn on a free loopback port, viewers on free ports). A session 
 settles, an exploration runs on it with the tower in the embedded viser view and the push trace
 and belief bars updating from the job's event stream; the run appears in the runs list and its
 page opens; the forms check the API's limits and show its refusals; the runs list pages through
-many runs and two runs are compared. A screenshot of each page is written to
+many runs and two runs are compared; a belief-choice game's run page shows its tower-belief
+grids and the games form offers the block choice. A screenshot of each page is written to
 ``$JENGA_SCREENSHOTS`` (default: the test's temporary folder)."""
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ import uvicorn
 from fastapi import FastAPI
 from playwright.sync_api import Browser, Page, Route, expect, sync_playwright
 
+from jenga_core.bench.store import synthetic_push
+from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store import schema as db
 from jenga_core.store.store import TrialStore
 from server.app import create_app
@@ -594,3 +597,84 @@ def test_runs_page_through_many_runs_and_compare_two(lab: Lab, page: Page, tmp_p
     shots.append(lab.shot(page, "run-evaluation"))
     shots.append(_check_job_forms(lab, page))
     _shots_written(shots)
+
+
+def _seed_belief_game(store: TrialStore) -> tuple[int, list[int], np.ndarray]:
+    """A finished game run of two towers that chose their blocks by the tower belief: three
+    beliefs each (before the first push, after each of two pushes of the middle blocks of layers
+    2 and 5), NaN above the 15 playable layers; the towers' ids and the last belief."""
+    rng = np.random.default_rng(0)
+    run = store.open_run(db.RunKind.GAME, {"choice": "belief", "choice_config": {"info_weight": 0.0}}, seed=1000)
+    towers, loose = [], np.full(54, np.nan)
+    for seed in (1000, 1001):
+        tower = store.add_tower(run, TowerSpec.sample(seed))
+        towers.append(tower)
+        for k, layer in enumerate((None, 2, 5)):
+            if layer is not None:
+                store.append_push(run, tower, k - 1, synthetic_push(rng, 3, layer=layer))
+            loose = np.full(54, np.nan)
+            loose[:45] = rng.uniform(size=45)
+            store.add_tower_belief(run, tower, k, loose)
+    store.close_run(run, db.RunStatus.FINISHED)
+    return run, towers, loose
+
+
+def test_a_belief_game_run_shows_its_tower_belief_grid(lab: Lab, page: Page) -> None:
+    run, towers, last = _seed_belief_game(lab.store)
+    page.goto(f"{lab.url}/#/runs/{run}")
+    expect(page.locator(_testid("run-tower-beliefs-card"))).to_be_visible()
+    expect(page.locator(_testid("tower-beliefs"))).to_have_attribute("data-towers", "2")
+    second = towers[1]
+    grid = page.locator(_testid(f"tower-belief-grid-{second}"))
+    expect(grid).to_have_attribute("data-pushes", "2")  # the last belief first
+    cells = grid.locator(_testid("tb-cell"))
+    expect(cells).to_have_count(54)
+    shown = cells.evaluate_all(
+        "cs => cs.map(c => [3 * Number(c.dataset.layer) + Number(c.dataset.position), c.dataset.p])"
+    )
+    by_index = {i: p for i, p in shown}
+    assert [by_index[i] == "" for i in range(54)] == [i >= 45 for i in range(54)], "no belief above the playable"
+    np.testing.assert_allclose([float(by_index[i]) for i in range(45)], last[:45])
+    layers = [i // 3 for i, _ in shown]
+    assert layers == sorted(layers, reverse=True) and layers[0] == 17, "the top layer first, layer 0 at the bottom"
+    assert [i % 3 for i, _ in shown[-3:]] == [0, 1, 2], "left, middle, right"
+    outlined = grid.locator('[data-pushed="1"]')
+    expect(outlined).to_have_count(1)
+    expect(outlined).to_have_attribute("data-layer", "5")
+    expect(outlined).to_have_attribute("data-position", "1")
+    expect(outlined).to_have_attribute(
+        "title", re.compile(r"^layer 5, middle: P\(loose\) [0-9.]+ \(pushed last: max_distance\)$")
+    )
+    colour = grid.locator('[data-layer="0"][data-position="0"]').evaluate("c => getComputedStyle(c).backgroundColor")
+    assert colour.startswith("rgb(") and colour != "rgba(0, 0, 0, 0)", "each block is coloured by its P(loose)"
+    lab.shot(page, "run-tower-belief")
+
+    slider = page.locator(_testid(f"tower-belief-k-{second}"))
+    slider.fill("0")  # before the first push: nothing pushed yet
+    expect(grid).to_have_attribute("data-pushes", "0")
+    expect(grid.locator('[data-pushed="1"]')).to_have_count(0)
+    expect(page.locator(_testid(f"tower-belief-label-{second}"))).to_have_text("before the first push")
+    page.locator(_testid(f"tower-belief-next-{second}")).click()
+    expect(grid).to_have_attribute("data-pushes", "1")
+    expect(page.locator(_testid(f"tower-belief-label-{second}"))).to_contain_text(
+        "after 1 push · last: layer 2, middle"
+    )
+    expect(page.locator(_testid(f"tower-belief-grid-{towers[0]}"))).to_have_attribute("data-pushes", "2")  # its own
+
+    # a game run that chose at random shows no tower belief
+    plain = lab.store.open_run(db.RunKind.GAME, {"choice": "random"})
+    lab.store.close_run(plain, db.RunStatus.FINISHED)
+    page.goto(f"{lab.url}/#/runs/{plain}")
+    expect(page.locator(_testid("run-beliefs"))).to_contain_text("no beliefs")
+    expect(page.locator(_testid("run-tower-beliefs-card"))).to_be_hidden()
+
+
+def test_the_games_form_offers_the_block_choice(lab: Lab, page: Page) -> None:
+    session = page.request.post(f"{lab.url}/api/v1/sessions", data={"kind": "sim", "seed": 0}).json()
+    try:
+        page.goto(f"{lab.url}/#/sessions/{session['id']}")
+        choice = page.locator(_testid("games-form-choice"))
+        expect(choice.locator("option")).to_have_text(["random", "belief"])
+        expect(choice).to_have_value("random")
+    finally:
+        page.request.delete(f"{lab.url}/api/v1/sessions/{session['id']}")
