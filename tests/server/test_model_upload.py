@@ -15,7 +15,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from server.api.routes.models import MAX_UPLOAD_BYTES
+from server.api.routes.models import MAX_UPLOAD_BYTES, NAMES
 from server.app import create_app
 from server.settings import Settings
 
@@ -32,7 +32,8 @@ def _zip(files: dict[str, bytes]) -> bytes:
 
 
 def _shipped() -> dict[str, bytes]:
-    return {p.name: p.read_bytes() for p in SHIPPED.iterdir() if p.is_file()}
+    """The shipped model's three files (its folder may hold more: a tower belief)."""
+    return {name: (SHIPPED / name).read_bytes() for name in sorted(NAMES)}
 
 
 @pytest.fixture(scope="module")
