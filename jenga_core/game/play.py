@@ -33,6 +33,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from jenga_core.game.choice import BlockChooser, RandomChoice
 from jenga_core.game.rig import GameRig, Rewindable
 from jenga_core.game.sim_rig import SimRig
 from jenga_core.game.termination import Termination, TerminationConfig
@@ -122,6 +123,13 @@ class GameRecord:
     wall_time: float
     skipped: tuple[BlockId, ...] = ()
     oracle_max: int | None = None
+    tower_beliefs: tuple[np.ndarray, ...] = ()
+    """The chooser's belief over the tower (:meth:`~jenga_core.game.choice.BlockChooser.loose`),
+    when it keeps one: entry ``k`` after ``k`` pushes (entry 0 before the first)."""
+    movable: np.ndarray | None = None
+    """The truth, for evaluation only, when the caller probed the tower: 1.0 where a block of
+    the tower as built moved 15 mm under the force limit (:mod:`jenga_core.game.movability`),
+    0.0 where not, NaN above the playable layers; by block index (3 * layers,)."""
 
     @property
     def n_samples(self) -> int:
@@ -144,6 +152,11 @@ class GameListener(Protocol):
 
     def game_ended(self, record: GameRecord) -> None: ...
 
+    def believed(self, loose: np.ndarray) -> None:
+        """The chooser's belief over the tower: P(loose) by block index (3 * layers,), NaN where
+        none; heard before the first push and after every turn."""
+        ...
+
 
 class NoGameListener:
     """A :class:`GameListener` that does nothing; subclass it to hear some events."""
@@ -158,6 +171,9 @@ class NoGameListener:
         return None
 
     def game_ended(self, record: GameRecord) -> None:
+        return None
+
+    def believed(self, loose: np.ndarray) -> None:
         return None
 
 
@@ -200,6 +216,7 @@ class Foresight(Protocol):
 class GameLoop:
     """The game unit: one game of ``controller`` on ``rig`` (see the module docstring).
 
+    ``chooser`` picks each block (None: the paper's :class:`~jenga_core.game.choice.RandomChoice`).
     Block choice and top slots draw from the tower's ``TowerStream.GAME`` generator, so the
     same seed, rig and (deterministic) controller give the same game. ``listener`` hears the game,
     ``tap`` each push step. :meth:`play` runs it to the end; what it has done so far is kept in
@@ -216,8 +233,11 @@ class GameLoop:
         listener: GameListener | None = None,
         *,
         tap: PushTap | None = None,
+        chooser: BlockChooser | None = None,
     ) -> None:
         self.rig, self.controller, self.tower_seed, self.config = rig, controller, tower_seed, config
+        self.chooser: BlockChooser = chooser or RandomChoice()
+        self.tower_beliefs: list[np.ndarray] = []
         self.events: GameListener = listener or NoGameListener()
         self.tap = tap
         self.rng = tower_rng(tower_seed, TowerStream.GAME)
@@ -234,6 +254,7 @@ class GameLoop:
     def play(self) -> Termination:
         """Play turns until a termination holds; returns it."""
         self.events.game_started(self.rig.spec)
+        self._believe()
         while self.termination is None:
             self.termination = self.turn()
         return self.termination
@@ -244,7 +265,12 @@ class GameLoop:
             return Termination.ALL_EXPLORED
         if self.config.max_pushes is not None and len(self.pushes) >= self.config.max_pushes:
             return Termination.PUSH_BUDGET
-        block = self.untried.pop(int(self.rng.integers(len(self.untried))))
+        index = self.chooser.choose(self.untried, self.rng)
+        if index is None:  # the chooser passes: nothing left is worth a push
+            self.skipped.extend(self.untried)
+            self.untried = []
+            return Termination.ALL_EXPLORED
+        block = self.untried.pop(index)
         if self._foresight is not None:
             return self._foreseen(block, self._foresight)
         return self._take(self._act(block))
@@ -308,7 +334,15 @@ class GameLoop:
         if turn.extraction is not None:
             self.extractions.append(turn.extraction)
             self.events.extracted(turn.extraction)
+        self.chooser.observe(turn.block, turn.push, turn.extraction)
+        self._believe()
         return turn.termination
+
+    def _believe(self) -> None:
+        loose = self.chooser.loose()
+        if loose is not None:
+            self.tower_beliefs.append(loose)
+            self.events.believed(loose)
 
     def record(self, expected_max: int | None, sim_time: float, wall_time: float) -> GameRecord:
         """The game so far as a :class:`GameRecord` (its termination: the one that held, or
@@ -325,6 +359,7 @@ class GameLoop:
             sim_time=sim_time,
             wall_time=wall_time,
             skipped=tuple(self.skipped),
+            tower_beliefs=tuple(self.tower_beliefs),
         )
 
 
@@ -342,13 +377,15 @@ def play_game(
     *,
     watch: Callable[[TowerSim], None] | None = None,
     tap: PushTap | None = None,
+    chooser: Callable[[TowerSpec], BlockChooser] | None = None,
 ) -> GameRecord:
     """Play one game on a new simulated tower built from ``tower_seed`` with ``controller``
     (a :class:`GameLoop` on a :class:`SimRig`).
 
     Block choice and extraction slots draw from a generator seeded by ``tower_seed``; the same
     seed, config and (deterministic) controller give the same game. ``watch`` is handed the
-    tower's sim once built, ``tap`` each push step (as in :func:`explore_tower`).
+    tower's sim once built, ``tap`` each push step (as in :func:`explore_tower`); ``chooser``
+    makes the game's block chooser for its tower (None: the paper's random choice).
     """
     config = config or PlayConfig()
     wall0 = time.perf_counter()
@@ -356,7 +393,8 @@ def play_game(
     sim = TowerSim(spec, config.physics, settle_time=config.settle_time)
     if watch is not None:
         watch(sim)
-    loop = GameLoop(sim_rig(sim, config), controller, tower_seed, config, listener, tap=tap)
+    choice = chooser(spec) if chooser is not None else None
+    loop = GameLoop(sim_rig(sim, config), controller, tower_seed, config, listener, tap=tap, chooser=choice)
     loop.play()
     game = loop.record(expected_max, sim.time, time.perf_counter() - wall0)
     loop.events.game_ended(game)

@@ -100,6 +100,9 @@ def test_the_oracle_keeps_only_turns_that_end_with_the_block_placed_and_the_towe
         def game_ended(self, record: object) -> None:
             heard.append("end")
 
+        def believed(self, loose: np.ndarray) -> None:
+            heard.append("belief")
+
     config = PlayConfig(max_pushes=4)
     sim = TowerSim(TowerSpec.sample(1000))
     loop = GameLoop(sim_rig(sim, config), oracle, 1000, config, Listener())
