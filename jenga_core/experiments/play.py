@@ -48,10 +48,14 @@ from jenga_core.experiments.observation import (
     segmenter_factory,
 )
 from jenga_core.experiments.players import Engine, Player, controller_for
+from jenga_core.game.belief_choice import BeliefChoice, BeliefChoiceConfig
+from jenga_core.game.choice import CHOICES, BlockChooser, Choice
 from jenga_core.game.exploration import ExplorationConfig, RandomPushPolicy, tower_seeds
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import ORACLE, OracleController
 from jenga_core.game.play import GameController, GameRecord, PlayConfig, PolicyController, play_game
+from jenga_core.game.tower_belief import FILE_NAME as BELIEF_FILE
+from jenga_core.game.tower_belief import LayerPatterns
 from jenga_core.inference.belief import InferenceConfig
 from jenga_core.models.hma import HMAModel
 from jenga_core.perception.segment import Segmenter
@@ -61,6 +65,7 @@ from jenga_core.robot.game import RobotGameConfig, play_robot_game
 from jenga_core.robot.interface import Robot, RobotError, RobotObservation
 from jenga_core.robot.perceived import MeasuredInferenceConfig, PerceivedConfig, PerceivedState
 from jenga_core.robot.registry import load_driver
+from jenga_core.sim.blocks import TowerSpec
 from jenga_core.sim.streams import TowerStream, tower_rng
 from jenga_core.sim.tower import TowerSim
 from jenga_core.store.schema import RunKind, SessionKind, StepKind
@@ -112,6 +117,13 @@ class PlayRequest:
     oracle_ceiling: bool = False
     """Also let the oracle play each tower (not recorded): its score is each game's
     ``oracle_max``, the ceiling beside the static expected maximum."""
+    choice: Choice = "random"
+    """How each game picks its blocks: the paper's random draw, or the tower belief's chooser
+    (:mod:`jenga_core.game.belief_choice`) over the belief fitted with the model
+    (``tower_belief.json`` in ``model_dir``, or ``belief_file``)."""
+    choice_config: BeliefChoiceConfig = field(default_factory=BeliefChoiceConfig)
+    belief_file: Path | None = None
+    """The tower belief to choose with (None: the model folder's)."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.towers <= MAX_TOWERS:
@@ -136,8 +148,17 @@ class PlayRequest:
             raise ValueError(f"segmenter must be 'exact', 'classical' or 'segnet', got {self.segmenter!r}")
         if self.sees and self.segmenter == "segnet" and self.segmenter_weights is None:
             raise ValueError("the segnet segmenter needs segmenter_weights (its .npz file)")
+        self._check_choice()
         if self.sees:
             self.inference_config()  # validates observation_std
+
+    def _check_choice(self) -> None:
+        if self.choice not in CHOICES:
+            raise ValueError(f"choice must be one of {', '.join(CHOICES)}, got {self.choice!r}")
+        if self.choice == "belief" and self.player != "hma":
+            raise ValueError("the belief choice is the HMA player's (the oracle and exploration play in random order)")
+        if self.choice == "random" and self.belief_file is not None:
+            raise ValueError("a belief file goes with the belief choice")
 
     @property
     def sees(self) -> bool:
@@ -190,7 +211,18 @@ class PlayRequest:
             "config": asdict(self.config),
             "controller": asdict(self.controller),
             "inference": self.inference,
+            "choice": self.choice,
+            "choice_config": asdict(self.choice_config) if self.choice == "belief" else None,
         }
+
+    def belief_path(self) -> Path | None:
+        """The tower belief file the games choose with (None: random choice)."""
+        if self.choice != "belief":
+            return None
+        if self.belief_file is not None:
+            return self.belief_file
+        assert self.model_dir is not None  # the belief choice is the HMA player's
+        return self.model_dir / BELIEF_FILE
 
 
 class Games:
@@ -219,6 +251,9 @@ class Games:
         self.camera_every = camera_every
         self.run_id: int | None = None
         self.model: HMAModel | None = None
+        self.belief: LayerPatterns | None = None
+        self._movable: dict[int, np.ndarray] = {}
+        """Each probed tower's movable blocks as built (the truth the belief is scored on)."""
         self._segmenter: Callable[[], Segmenter | None] | None = None
         self._driver: type[Robot] | None = None
 
@@ -228,6 +263,16 @@ class Games:
                 self.model = HMAModel.load(self.request.model_dir)
             except (OSError, ValueError, KeyError) as exc:
                 raise StoreError(f"cannot load the model in {self.request.model_dir}: {exc}") from exc
+        belief = self.request.belief_path()
+        if belief is not None:
+            try:
+                self.belief = LayerPatterns.load(belief)
+            except FileNotFoundError as exc:
+                raise StoreError(
+                    f"no tower belief at {belief}: fit one from exploration runs with `jenga fit-belief`"
+                ) from exc
+            except (OSError, ValueError, KeyError) as exc:
+                raise StoreError(f"cannot load the tower belief in {belief}: {exc}") from exc
         if self.request.sees:
             try:
                 self._segmenter = segmenter_factory(self.request.segmenter, self.request.segmenter_weights)
@@ -297,15 +342,31 @@ class Games:
                     if observer is not None and keeping is not None and obs.step % self.camera_every == 0:
                         self._show(obs, observer, keeping, run_id=run_id, push=push, sample=sample)
 
-                game = play_game(tower_seed, controller, config, recorder, expected_max=expected, watch=watch, tap=tap)
+                game = play_game(
+                    tower_seed,
+                    controller,
+                    config,
+                    recorder,
+                    expected_max=expected,
+                    watch=watch,
+                    tap=tap,
+                    chooser=None if self.belief is None else self._chooser,
+                )
             finally:
                 if observer is not None:
                     observer.close()
+            game = replace(game, movable=self._movable.get(tower_seed))
             return self._with_oracle(game), expected
 
         with self.store.closing(run_id):
             check_stop(mon)
             return run_in_order(one, seeds, req.workers, mon)
+
+    def _chooser(self, spec: TowerSpec) -> BlockChooser:
+        """The belief's block chooser of a game on ``spec``."""
+        if self.belief is None:
+            raise RuntimeError("open the games with the belief choice first")
+        return BeliefChoice(self.belief, spec, self.request.choice_config)
 
     def _player(self, tower_seed: int) -> GameController:
         """The model-free player of the request: the oracle, or the exploration policy (its random
@@ -330,6 +391,10 @@ class Games:
         probe = ProbeConfig(tower=config.tower, physics=config.physics, drift_time=0.0)
         on_block = None if phases is None else functools.partial(phases.probing, tower_seed)
         stats = probe_tower(tower_seed, probe, on_block=on_block)
+        movable = np.full(3 * config.tower.layers, np.nan)
+        for p in stats.blocks:
+            movable[3 * p.layer + p.position] = float(p.movable)
+        self._movable[tower_seed] = movable
         return round(stats.movable_fraction * len(stats.blocks))
 
     def _driver_game(

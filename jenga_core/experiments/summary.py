@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from jenga_core.game.play import GameRecord, table1_counts
+from jenga_core.game.play import GameRecord, pushed_block, table1_counts
 from jenga_core.game.termination import Termination
 
 MIN_CI_VALUES = 2
@@ -29,6 +29,75 @@ def mean_ci95(values: list[float]) -> tuple[float, float, float]:
     return mean, mean - half, mean + half
 
 
+BELIEF_AFTER = (0, 5, 10, 20)
+"""After how many pushes of a game its tower belief is scored (:func:`belief_calibration`)."""
+CALIBRATION_BINS = 5
+"""Equal-width bins of P(loose) in a calibration table."""
+EVEN_ODDS = 0.5
+"""P(loose) from which a block is predicted loose (the accuracy's cut)."""
+
+
+def belief_calibration(
+    games: list[GameRecord], after: tuple[int, ...] = BELIEF_AFTER, bins: int = CALIBRATION_BINS
+) -> list[dict[str, Any]]:
+    """How well the games' tower beliefs predict the truth (:attr:`GameRecord.movable`, the
+    tower as built): after ``k`` pushes of each game, P(loose) of the blocks not pushed yet
+    against whether they were movable; once over all of them, once (``felt``) over those whose
+    layer has had a block pushed (where a push could teach the belief something). Each: the
+    blocks scored, the Brier score, that of the constant loose fraction (``brier_constant``), the
+    accuracy of P(loose) >= 0.5, the mean P(loose), the loose fraction and a calibration table
+    over ``bins`` equal bins. Games without a belief or a truth are left out; so is a ``k`` no
+    game reached."""
+    out: list[dict[str, Any]] = []
+    for k in after:
+        every: list[tuple[float, float]] = []
+        felt: list[tuple[float, float]] = []
+        for g in games:
+            if g.movable is None or len(g.tower_beliefs) <= k:
+                continue
+            pushed = {3 * p.layer + p.position for p in g.pushes[:k]}
+            layers = {p.layer for p in g.pushes[:k]}
+            belief = g.tower_beliefs[k]
+            for i, y in enumerate(g.movable):
+                if i in pushed or np.isnan(y) or np.isnan(belief[i]):
+                    continue
+                every.append((float(belief[i]), float(y)))
+                if i // 3 in layers:
+                    felt.append((float(belief[i]), float(y)))
+        scores = _prediction_scores(every, bins)
+        if scores is not None:
+            out.append({"after": k, **scores, "felt": _prediction_scores(felt, bins)})
+    return out
+
+
+def _prediction_scores(pairs: list[tuple[float, float]], bins: int) -> dict[str, Any] | None:
+    """Scores of ``(P(loose), truth)`` pairs (None without any): see :func:`belief_calibration`."""
+    if not pairs:
+        return None
+    p, y = np.array(pairs).T
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    which = np.clip(np.digitize(p, edges) - 1, 0, bins - 1)
+    table = [
+        {
+            "p_low": float(edges[b]),
+            "p_high": float(edges[b + 1]),
+            "blocks": int((which == b).sum()),
+            "mean_p": float(p[which == b].mean()) if (which == b).any() else None,
+            "loose_fraction": float(y[which == b].mean()) if (which == b).any() else None,
+        }
+        for b in range(bins)
+    ]
+    return {
+        "blocks": len(p),
+        "brier": float(np.mean((p - y) ** 2)),
+        "brier_constant": float(np.mean((y.mean() - y) ** 2)),
+        "accuracy": float(np.mean((p >= EVEN_ODDS) == (y == 1.0))),
+        "mean_p": float(p.mean()),
+        "loose_fraction": float(y.mean()),
+        "calibration": table,
+    }
+
+
 _DAMAGED = (Termination.BLOCK_DROPPED, Termination.TOWER_TOPPLED)
 """Game endings that damaged the tower (the others: every block tried, the push budget spent)."""
 
@@ -42,6 +111,9 @@ def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any
     expected = [e for _, e in results if e is not None]
     oracle = [g.oracle_max for g in games if g.oracle_max is not None]
     with_oracle = [float(g.score) for g in games if g.oracle_max is not None]
+    tried = sum(pushed_block(p) for g in games for p in g.pushes)
+    placed = sum(g.placed for g in games)
+    samples = sum(g.n_samples for g in games)
     return {
         "tower_seeds": [g.tower_seed for g in games],
         "scores": scores,
@@ -56,5 +128,10 @@ def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any
         "clean_endings": sum(g.termination not in _DAMAGED for g in games),
         "terminations": [g.termination.value for g in games],
         "table1": asdict(table1_counts(games)),
+        "push_success": table1_counts(games).all.rate("push") if tried else None,
+        "pushes_per_extraction": tried / placed if placed else None,
+        "samples_per_extraction": samples / placed if placed else None,
+        "skipped": [len(g.skipped) for g in games],
+        "belief": belief_calibration(games),
         "wall_time": sum(g.wall_time for g in games),
     }

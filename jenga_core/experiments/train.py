@@ -7,8 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from jenga_core.concepts.plot import plot_concepts
+from jenga_core.experiments.belief_fit import fit_belief
 from jenga_core.experiments.explore import MAX_SEED
 from jenga_core.experiments.monitor import Monitor, QuietMonitor, check_stop
+from jenga_core.game.tower_belief import FILE_NAME as BELIEF_FILE
 from jenga_core.models.hma import (
     CONCEPTS_FILE,
     DYNAMICS_FILE,
@@ -25,6 +27,9 @@ from jenga_core.store.store import TrialStore
 
 MODEL_ARTIFACTS = (("hma/concepts", CONCEPTS_FILE), ("hma/dynamics", DYNAMICS_FILE), ("hma/manifest", MANIFEST_FILE))
 """The artifact kinds of a trained model and their files in its folder."""
+BELIEF_ARTIFACT = "hma/tower_belief"
+"""The artifact kind of the tower belief a training fits on the same pushes
+(:mod:`jenga_core.experiments.belief_fit`), kept in the model folder."""
 MAX_ITERATIONS = 1_000_000
 """Most ADVI iterations a training request may ask for (a guard), a count."""
 PERCENT = 100
@@ -152,6 +157,8 @@ class Training:
             trained_on = {"runs": self.runs, "samples": len(data)}
             for kind, name in MODEL_ARTIFACTS:
                 self.store.add_model_artifact(run_id, kind, folder / name, trained_on)
+            belief = fit_belief(self.store, self.runs, pushes=len(data.push_ids()))
+            self.store.add_model_artifact(run_id, BELIEF_ARTIFACT, belief.save(folder / BELIEF_FILE), trained_on)
             mon.phase("drawing the concepts (Fig. 3)")
             clusters = plot_concepts(model.concepts, data.features(), folder / CONCEPTS_FIGURE)
             self.store.add_model_artifact(run_id, CONCEPTS_FIGURE_KIND, clusters, trained_on)

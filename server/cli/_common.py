@@ -125,6 +125,9 @@ class BarMonitor:
     def stepped(self, info: Any) -> None:
         return None
 
+    def believed(self, loose: Any) -> None:
+        return None
+
     def stop_requested(self) -> bool:
         return False
 

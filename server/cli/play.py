@@ -76,6 +76,39 @@ def add_commands(sub: Any) -> None:
         action="store_true",
         help="also let the oracle play each tower: its score is the ceiling beside the static expected maximum",
     )
+    p.add_argument(
+        "--choice",
+        choices=("random", "belief"),
+        default="random",
+        help="how each game picks its blocks: the paper's random draw, or by the tower belief of the model "
+        "folder's tower_belief.json (jenga fit-belief)",
+    )
+    p.add_argument(
+        "--min-loose",
+        type=float,
+        default=None,
+        help="with --choice belief: end the game when no untried block's P(loose) reaches this "
+        "(default: BeliefChoiceConfig's)",
+    )
+    p.add_argument(
+        "--info-weight",
+        type=float,
+        default=None,
+        help="with --choice belief: weight (per nat) on what a push teaches about its layer "
+        "(default: BeliefChoiceConfig's)",
+    )
+    p.add_argument("--belief", type=Path, default=None, help="the tower belief file (default: the model folder's)")
+    json_flag(p)
+
+    p = command(
+        sub,
+        "fit-belief",
+        "fit the tower belief (which blocks of a layer are loose together) from exploration runs",
+        cmd_fit_belief,
+    )
+    p.add_argument("--runs", type=int, nargs="+", required=True, help="exploration run ids")
+    p.add_argument("--pushes", type=positive_int, default=None, help="fit on the first N pushes only")
+    p.add_argument("--out", type=Path, required=True, help="the file, or a model folder (its tower_belief.json)")
     json_flag(p)
 
     p = command(
@@ -107,6 +140,8 @@ def cmd_play(args: argparse.Namespace) -> int:
     if player != "hma" and (args.robot or args.noise):
         raise SystemExit(f"jenga: the {player} player plays simulated towers on their true state (no --robot, --noise)")
     folder = resolve_model(store, args.model) if player == "hma" else None
+    if args.choice == "random" and (args.min_loose is not None or args.info_weight is not None or args.belief):
+        raise SystemExit("jenga: --min-loose, --info-weight and --belief go with --choice belief")
     defaults = HMAConfig()
     hma = replace(
         defaults,
@@ -127,6 +162,9 @@ def cmd_play(args: argparse.Namespace) -> int:
             controller=hma,
             player=player,
             oracle_ceiling=args.oracle,
+            choice=args.choice,
+            choice_config=_choice_config(args),
+            belief_file=args.belief,
             **(robot_play_fields(get_settings(), args.robot) if args.robot else {}),
         )
         games = Games(store, request)
@@ -145,6 +183,58 @@ def cmd_play(args: argparse.Namespace) -> int:
     finally:
         monitor.close()
     return _report_games(args, run_id, folder or player, request.params()["tower_seeds"], results)
+
+
+def _choice_config(args: argparse.Namespace) -> Any:
+    """The belief chooser's settings of the command line (BeliefChoiceConfig's defaults)."""
+    from jenga_core.game.belief_choice import BeliefChoiceConfig
+
+    base = BeliefChoiceConfig()
+    return BeliefChoiceConfig(
+        info_weight=base.info_weight if args.info_weight is None else args.info_weight,
+        min_loose=base.min_loose if args.min_loose is None else args.min_loose,
+    )
+
+
+def cmd_fit_belief(args: argparse.Namespace) -> int:
+    from jenga_core.experiments.belief_fit import fit_belief
+    from jenga_core.game.tower_belief import FILE_NAME, PATTERNS
+    from jenga_core.store.store import StoreError
+
+    store = open_store()
+    out = args.out / FILE_NAME if args.out.is_dir() else args.out
+    try:
+        model = fit_belief(store, args.runs, pushes=args.pushes)
+    except (ValueError, StoreError) as exc:
+        raise SystemExit(f"jenga: {exc}") from exc
+    model.save(out)
+    loose = model.probs @ PATTERNS
+    doc = {
+        "path": str(out),
+        "runs": args.runs,
+        "layers_seen": model.layers_seen,
+        "pushes_seen": model.pushes_seen,
+        "error": model.error,
+        "log_likelihood": model.log_likelihood,
+        "band": model.band,
+        "patterns": ["".join("L" if f else "s" for f in p) for p in PATTERNS],
+        "probs": model.probs.tolist(),
+        "p_loose": loose.tolist(),
+    }
+
+    def text() -> str:
+        lines = [
+            f"tower belief {out}: {model.layers_seen} layers, {model.pushes_seen} pushes of runs {args.runs}; "
+            f"push error {model.error:.3f}, log-likelihood {model.log_likelihood:.3f} a push",
+            "P(loose) of left, middle, right by the load on the layer (layers of blocks above):",
+        ]
+        for b, row in enumerate(loose):
+            lines.append(
+                f"  load {b * model.band:2d}-{(b + 1) * model.band - 1:2d}: " + "  ".join(f"{v:.2f}" for v in row)
+            )
+        return "\n".join(lines)
+
+    return report(args, doc, text)
 
 
 def _report_games(

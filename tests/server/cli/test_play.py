@@ -3,12 +3,16 @@ driver; and ``jenga calibrate``."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from jenga_core.robot.calibrate import DriverCalibration
 from tests.server.test_cli import one_json_object, run_jenga
+
+SHIPPED = Path(__file__).resolve().parents[3] / "data" / "models" / "hma-default"
 
 
 def test_play_refuses_an_unknown_model(lab: Path) -> None:
@@ -69,3 +73,31 @@ def test_play_with_the_oracle_as_player_and_as_ceiling(lab: Path) -> None:
     assert explored["fraction_of_oracle"] == explored["scores"][0] / 2  # type: ignore[index]
     refused = run_jenga(["play", "--model", "oracle", "--robot"], lab)
     assert refused.returncode != 0 and "simulated towers" in refused.stderr
+
+
+def test_fit_belief_then_play_choosing_by_it(lab: Path) -> None:
+    listed: Any = one_json_object(run_jenga(["runs", "list", "--json"], lab).stdout)["runs"]
+    explored = [r["id"] for r in listed if r["kind"] == "exploration"]
+    model = lab / "belief-model"
+    shutil.copytree(SHIPPED, model)
+    (model / "tower_belief.json").unlink()
+    args = ["play", "--model", str(model), "--towers", "1", "--max-pushes", "3", "--no-expected-max"]
+    missing = run_jenga([*args, "--choice", "belief", "--json"], lab)
+    assert missing.returncode != 0 and "jenga fit-belief" in missing.stderr
+    fitted = run_jenga(["fit-belief", "--runs", *map(str, explored), "--out", str(model), "--json"], lab)
+    assert fitted.returncode == 0, fitted.stderr
+    doc: Any = one_json_object(fitted.stdout)
+    assert doc["path"] == str(model / "tower_belief.json") and 0 < doc["pushes_seen"] <= 8
+    assert len(doc["p_loose"]) == len(doc["probs"]) and len(doc["patterns"]) == 8
+    played = run_jenga([*args, "--choice", "belief", "--min-loose", "0.2", "--json"], lab)
+    assert played.returncode == 0, played.stderr
+    game: Any = one_json_object(played.stdout)
+    shown = one_json_object(run_jenga(["runs", "show", str(game["run_id"]), "--json"], lab).stdout)
+    params = shown["params"]
+    assert isinstance(params, dict) and params["choice"] == "belief"
+    assert params["choice_config"] == {"info_weight": 0.0, "min_loose": 0.2}
+    assert game["table1"]["all"]["push_tries"] <= 3
+    wrong = run_jenga([*args, "--min-loose", "0.2"], lab)
+    assert wrong.returncode != 0 and "--choice belief" in wrong.stderr
+    notrun = run_jenga(["fit-belief", "--runs", "999", "--out", str(lab / "b.json")], lab)
+    assert notrun.returncode != 0 and not (lab / "b.json").exists()
