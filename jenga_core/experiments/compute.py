@@ -22,6 +22,7 @@ from jenga_core.baselines.ppo import PPOConfig, train_ppo
 from jenga_core.concepts.concept import Concept
 from jenga_core.control.hma import HMAConfig
 from jenga_core.control.mpc import MPCConfig, MPCPolicy
+from jenga_core.experiments.belief_fit import fit_belief
 from jenga_core.experiments.grid import (
     METHODS,
     Cell,
@@ -31,15 +32,20 @@ from jenga_core.experiments.grid import (
     pool_tower_seeds,
 )
 from jenga_core.experiments.players import controller_for
-from jenga_core.experiments.train import MODEL_ARTIFACTS
+from jenga_core.experiments.train import BELIEF_ARTIFACT, MODEL_ARTIFACTS
+from jenga_core.game.belief_choice import BeliefChoice, BeliefChoiceConfig
+from jenga_core.game.choice import BlockChooser
 from jenga_core.game.exploration import ExplorationConfig, explore_tower
 from jenga_core.game.movability import ProbeConfig, probe_tower
 from jenga_core.game.oracle import OracleController
 from jenga_core.game.play import GameController, GameRecord, PlayConfig, PolicyController, play_game
+from jenga_core.game.tower_belief import FILE_NAME as BELIEF_FILE
+from jenga_core.game.tower_belief import LayerPatterns
 from jenga_core.models.bnn import BNNConfig
 from jenga_core.models.hma import HMAModel, TrainConfig, train_hma
 from jenga_core.models.transitions import TransitionSet
 from jenga_core.primitives.records import ExtractionEnd
+from jenga_core.sim.blocks import TowerSpec
 from jenga_core.store.recording import GameRecorder, StoreRecorder
 from jenga_core.store.schema import RunKind
 from jenga_core.store.store import TrialStore
@@ -157,10 +163,12 @@ def fit_method(
 def run_cell(
     database: str, evaluation_run: int, cell: Cell, config: EvaluateConfig, models_dir: Path | None = None
 ) -> CellResult:
-    """Learn the cell's method and play every test tower, recorded as a game run. An HMA cell's
-    model is saved under ``models_dir / f"game-{game_run}"`` (when given) and listed as the
-    game run's artifacts, so ``jenga play --model <game run>`` replays it and the evaluation
-    draws its analysis figures from it."""
+    """Learn the cell's method and play every test tower, recorded as a game run. A belief cell
+    is an HMA cell that also fits the tower belief on the pushes of its samples and chooses its
+    blocks by it (:data:`~jenga_core.experiments.grid.SEED_OF`). An HMA cell's model is saved
+    under ``models_dir / f"game-{game_run}"`` (when given) and listed as the game run's
+    artifacts, so ``jenga play --model <game run>`` replays it and the evaluation draws its
+    analysis figures from it."""
     store = TrialStore.open(database, recover=False)
     try:
         params = {
@@ -180,7 +188,15 @@ def run_cell(
             data = None
             if cell.pool_run is not None:
                 data = TransitionSet.from_store(store, [cell.pool_run]).take_first(cell.budget)
-            if cell.method == "hma":
+            chooser: Callable[[TowerSpec], BlockChooser] | None = None
+            belief: LayerPatterns | None = None
+            if cell.method == "belief":
+                if data is None or cell.pool_run is None:
+                    raise ValueError("the belief method learns from exploration data")
+                fitted = belief = fit_belief(store, [cell.pool_run], pushes=len(data.push_ids()))
+                choice = BeliefChoiceConfig()
+                chooser = lambda spec: BeliefChoice(fitted, spec, choice)  # noqa: E731 (one game's chooser)
+            if cell.method in ("hma", "belief"):
                 model = fit_hma(data, cell.seed, config)
                 factory = hma_controllers(model, cell.seed)
                 if models_dir is not None:
@@ -188,12 +204,16 @@ def run_cell(
                     trained_on = {"runs": [cell.pool_run], "samples": cell.budget}
                     for kind, name in MODEL_ARTIFACTS:
                         store.add_model_artifact(game_run, kind, folder / name, trained_on)
+                    if belief is not None:
+                        path = belief.save(folder / BELIEF_FILE)
+                        store.add_model_artifact(game_run, BELIEF_ARTIFACT, path, trained_on)
                 samples = len(data) if data is not None else 0
             else:
                 factory, samples = fit_method(cell.method, data, cell.budget, cell.seed, config)
             t1 = time.perf_counter()
             for tower_seed in evaluation_tower_seeds(config):
-                games.append(play_game(tower_seed, factory(tower_seed), play, GameRecorder(store, game_run, names)))
+                recorder = GameRecorder(store, game_run, names)
+                games.append(play_game(tower_seed, factory(tower_seed), play, recorder, chooser=chooser))
         return CellResult(
             cell,
             game_run,

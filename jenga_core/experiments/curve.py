@@ -96,8 +96,14 @@ def plot_curve(path: Path, curve: Curve, title: str | None = None) -> Path:
     fig = Figure(figsize=(6.4, 4.0), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    colours = {"hma": "#1b9e77", "mixture": "#d95f02", "feedforward": "#7570b3", "ppo": "#e7298a"}
-    labels = {"hma": "HMA", "mixture": "mixture of regressions", "feedforward": "feed-forward NN", "ppo": "PPO"}
+    colours = {"hma": "#1b9e77", "mixture": "#d95f02", "feedforward": "#7570b3", "ppo": "#e7298a", "belief": "#66a61e"}
+    labels = {
+        "hma": "HMA",
+        "mixture": "mixture of regressions",
+        "feedforward": "feed-forward NN",
+        "ppo": "PPO",
+        "belief": "HMA, belief choice",
+    }
     for method in METHODS:
         pts = curve.of(method)
         if not pts:

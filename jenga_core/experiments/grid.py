@@ -19,9 +19,14 @@ from jenga_core.experiments.play import PLAY_SEED
 from jenga_core.game.exploration import tower_seeds
 from jenga_core.models.hma import MIN_TRAINING_SAMPLES
 
-METHODS = ("hma", "mixture", "feedforward", "ppo")
-"""Every method the curve knows, in the order it is drawn."""
-MODEL_BASED = ("hma", "mixture", "feedforward")
+METHODS = ("hma", "mixture", "feedforward", "ppo", "belief")
+"""Every method the curve knows, in the order it is drawn. ``belief`` is HMA choosing its blocks
+by the tower belief (:mod:`jenga_core.game.belief_choice`) fitted on the same samples; the
+others play in the paper's random order."""
+MODEL_BASED = ("hma", "mixture", "feedforward", "belief")
+SEED_OF = {"belief": "hma"}
+"""Methods that learn with another's cell seed: a belief cell's HMA model and controllers are
+the hma cell's of the same budget and attempt, so that the two differ only in the block choice."""
 MIN_BUDGET = max(MIN_TRAINING_SAMPLES, MIN_PPO_SAMPLES)
 """Fewest samples a budget of the curve may be: what HMA and PPO each need to train on, a count."""
 MAX_ATTEMPTS = 100
@@ -129,7 +134,8 @@ class CellResult:
 
 def cell_seed(base: int, method: str, budget: int, attempt: int) -> int:
     """The cell's seed, from the curve's seed and the cell's coordinates only."""
-    return int(np.random.SeedSequence([base, METHODS.index(method), budget, attempt]).generate_state(1)[0])
+    index = METHODS.index(SEED_OF.get(method, method))
+    return int(np.random.SeedSequence([base, index, budget, attempt]).generate_state(1)[0])
 
 
 def pool_tower_seeds(base: int, attempt: int, n: int) -> list[int]:

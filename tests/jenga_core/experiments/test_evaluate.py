@@ -20,6 +20,7 @@ from jenga_core.experiments.grid import PRESETS, EvaluateConfig, cell_seed, cell
 from jenga_core.experiments.monitor import QuietMonitor
 from jenga_core.experiments.players import run_model_folder
 from jenga_core.experiments.pool import CellPool
+from jenga_core.game.tower_belief import LayerPatterns
 from jenga_core.models.hma import HMAModel
 from jenga_core.store import schema as db
 from jenga_core.store.cancelled import RunCancelled
@@ -179,4 +180,22 @@ def test_a_stopped_evaluation_resumes_keeping_what_finished_and_gives_the_same_c
     assert [(p.budget, p.mean) for p in same.points] == [(p.budget, p.mean) for p in curve.points]
     with pytest.raises(StoreError, match="only an interrupted, failed or cancelled run goes on"):
         Evaluation.resuming(store, url, run_id, tmp_path / "evaluations")
+    store.close()
+
+
+def test_a_belief_cell_is_the_hma_cell_choosing_its_blocks_by_the_belief_of_its_pushes(tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'jenga.db'}"
+    store = TrialStore.open(url)
+    config = replace(TINY, methods=("hma", "belief"), max_pushes=2)
+    evaluation = Evaluation(store, url, EvaluateRequest(config, workers=1), tmp_path / "evaluations")
+    evaluation.open()
+    curve, results = evaluation.run()
+    by_method = {r.cell.method: r for r in results}
+    assert by_method["belief"].cell.seed == by_method["hma"].cell.seed, "the same HMA model and controllers"
+    assert [p.budget for p in curve.of("belief")] == [12]
+    folder = run_model_folder(store, by_method["belief"].game_run)
+    belief = LayerPatterns.load(folder / "tower_belief.json")
+    assert 0 < belief.pushes_seen <= 12, "fitted on the pushes of the cell's 12 samples only"
+    games = store.tower_outcomes(by_method["belief"].game_run)
+    assert games and all(len(g.pushes) <= 2 for g in games)
     store.close()
