@@ -107,16 +107,23 @@ class LabClient:
         seed: int = 1000,
         max_pushes: int | None = None,
         expected_max: bool = True,
+        choice: str = "random",
+        choice_config: dict[str, float] | None = None,
     ) -> JobOut:
-        """Play games with ``model``: "shipped" or a finished training run's id."""
-        body = {
+        """Play games with ``model``: "shipped" or a finished training run's id; ``choice``
+        "random" (the paper's) or "belief" (the tower belief's chooser, ``choice_config``
+        ``{"info_weight", "min_loose"}``)."""
+        body: dict[str, Any] = {
             "session_id": session_id,
             "model": str(model),
             "towers": towers,
             "seed": seed,
             "max_pushes": max_pushes,
             "expected_max": expected_max,
+            "choice": choice,
         }
+        if choice_config is not None:
+            body["choice_config"] = choice_config
         return JobOut.model_validate(self._call("POST", "/jobs/games", json=body))
 
     def job(self, job_id: int) -> JobOut:

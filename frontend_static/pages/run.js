@@ -60,7 +60,7 @@ export function knownMetrics(kind, concepts, methods = EVALUATION_METHODS) {
 }
 
 /** The methods an evaluation compares (the API's EvaluationCreate lists them). */
-export const EVALUATION_METHODS = ["hma", "mixture", "feedforward", "ppo"];
+export const EVALUATION_METHODS = ["hma", "mixture", "feedforward", "ppo", "belief"];
 
 export function evaluationMethods(schemas) {
   return schemas.field("EvaluationCreate", "methods").items?.enum ?? EVALUATION_METHODS;

@@ -449,6 +449,7 @@ class Games:
                 options=options,
                 tap=tap,
                 seen=seen,
+                chooser=None if self.belief is None else self._chooser,
             )
         finally:
             robot.disconnect()

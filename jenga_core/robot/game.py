@@ -75,10 +75,12 @@ from __future__ import annotations
 
 import enum
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
+from jenga_core.game.choice import BlockChooser
 from jenga_core.game.play import (
     GameController,
     GameListener,
@@ -213,6 +215,7 @@ def play_robot_game(
     options: RobotGameConfig | None = None,
     tap: PushTap | None = None,
     seen: FrameHook | None = None,
+    chooser: Callable[[TowerSpec], BlockChooser] | None = None,
 ) -> RobotGameRecord:
     """Play one game with ``controller`` on the tower in front of ``robot`` (connected, owned by
     this thread; see the module docstring).
@@ -224,7 +227,8 @@ def play_robot_game(
     (``max_pushes``); its tower, physics and settle settings are the driver's business and unused
     here. ``segmenter``: the camera's segmenter, None for exact masks from the driver's ground
     truth. ``tap`` is told each push step, ``seen`` each camera observation of a push. The
-    ``listener`` hears the game as from ``play_game``. A :class:`RobotError` before the game
+    ``listener`` hears the game as from ``play_game``; ``chooser`` makes its block chooser for the
+    tower (None: the paper's random choice). A :class:`RobotError` before the game
     starts (not connected, no calibration) propagates; during it, it ends the game (``end``).
     """
     config = config or PlayConfig()
@@ -233,7 +237,8 @@ def play_robot_game(
     if options.reset and robot.capabilities.resettable:
         robot.reset(tower_seed)
     player = RobotPlayer(robot, config, options, segmenter)
-    game = _RobotGame(player, controller, config, listener or NoGameListener(), tower_seed, tap=tap, seen=seen)
+    events = listener or NoGameListener()
+    game = _RobotGame(player, controller, config, events, tower_seed, tap=tap, seen=seen, chooser=chooser)
     game.play()
     record = game.record(expected_max, time.perf_counter() - wall0)
     game.events.game_ended(record)
@@ -306,10 +311,12 @@ class _RobotGame:
         *,
         tap: PushTap | None,
         seen: FrameHook | None,
+        chooser: Callable[[TowerSpec], BlockChooser] | None = None,
     ) -> None:
         self.player, self.seed = player, seed
         self.rig = RobotRig(player, config.settle, seen)
-        self.loop = GameLoop(self.rig, controller, seed, config, events, tap=tap)
+        choice = chooser(self.rig.spec) if chooser is not None else None
+        self.loop = GameLoop(self.rig, controller, seed, config, events, tap=tap, chooser=choice)
         self.events = events
         self.end, self.reason = RobotGameEnd.TERMINATED, ""
         self.interrupted: PushRecord | None = None

@@ -376,7 +376,7 @@ class EvaluationCreate(RequestBody):
     ``full`` hours), optionally fewer methods or attempts."""
 
     preset: Literal["ci", "full"] = "ci"
-    methods: list[Literal["hma", "mixture", "feedforward", "ppo"]] | None = Field(default=None, min_length=1)
+    methods: list[Literal["hma", "mixture", "feedforward", "ppo", "belief"]] | None = Field(default=None, min_length=1)
     attempts: int | None = Field(default=None, ge=1, le=100)
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
     workers: int = Field(default=2, ge=1, le=64)

@@ -187,10 +187,10 @@ def test_belief_weights_that_cannot_apply_are_refused(
     assert _runs(app) == before
 
 
-def test_a_robot_session_plays_no_belief_choice(lab: tuple[TestClient, FastAPI, ViserView]) -> None:
+def test_a_robot_session_chooses_its_blocks_by_the_belief_too(lab: tuple[TestClient, FastAPI, ViserView]) -> None:
     client, app, _ = lab
     sid = _session(client, app, kind="robot")
-    before = _runs(app)
-    r = client.post("/api/v1/jobs/games", json={"session_id": sid, "choice": "belief", "max_pushes": 1})
-    assert r.status_code == 400 and "sim sessions" in r.json()["detail"], r.text
-    assert _runs(app) == before
+    body = {"session_id": sid, "choice": "belief", "max_pushes": 1, "expected_max": False}
+    done = _game(client, app, body)
+    rows = client.get(f"/api/v1/runs/{done['run_id']}/tower-beliefs").json()
+    assert [r["pushes"] for r in rows] == [0, 1], "the robot's game kept the belief it chose by"

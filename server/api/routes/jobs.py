@@ -113,7 +113,7 @@ def start_games(
     player = player_for(body.model)
     if player != "hma" and robot:
         raise HTTPException(400, f"the {player} player plays simulated towers on their true state: use a sim session")
-    choice_config = _choice_config(body, robot)
+    choice_config = _choice_config(body)
     folder, model_run = model_folder(store, body.model, settings.shipped_model) if player == "hma" else (None, None)
     play = PlayRequest(
         model_dir=folder,
@@ -132,13 +132,10 @@ def start_games(
     return start("game", body, games, games_summary, session)
 
 
-def _choice_config(body: GamesCreate, robot: bool) -> BeliefChoiceConfig:
-    """The belief choice's weights the request asks for (a random choice weighs nothing); 400 for
-    a belief choice on a robot session, whose games choose at random."""
+def _choice_config(body: GamesCreate) -> BeliefChoiceConfig:
+    """The belief choice's weights the request asks for (a random choice weighs nothing)."""
     if body.choice == "random":
         return BeliefChoiceConfig()
-    if robot:
-        raise HTTPException(400, "the belief choice plays sim sessions (a robot's games choose at random)")
     return BeliefChoiceConfig(**(body.choice_config or ChoiceConfigIn()).model_dump())
 
 
