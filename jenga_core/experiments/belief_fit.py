@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from jenga_core.game.tower_belief import FitConfig, LayerObservation, LayerPatterns, layer_observations
+from jenga_core.game.tower_belief import FitConfig, LayerObservation, LayerPatterns, layer_observations, push_risks
 from jenga_core.primitives.records import PushEnd
 from jenga_core.sim.blocks import TowerConfig
 from jenga_core.store.errors import StoreError
@@ -21,24 +21,30 @@ from jenga_core.store.store import TrialStore
 
 def belief_observations(
     store: TrialStore, runs: Sequence[int], pushes: int | None = None, layers: int | None = None
-) -> list[LayerObservation]:
-    """The layer observations of the exploration ``runs``' towers, from their first ``pushes``
-    pushes that reached a block (all when None), in recorded order."""
+) -> tuple[list[LayerObservation], list[tuple[int, bool]]]:
+    """The layer observations and the push risks (:func:`push_risks`) of the exploration
+    ``runs``' towers, from their first ``pushes`` pushes that reached a block (all when None), in
+    recorded order. A tower cut short by the budget did not fall within it."""
     for rid in runs:
         info = store.get_run(rid)
         if info.kind != RunKind.EXPLORATION:
             raise StoreError(f"run {rid} is a {info.kind.value} run, not an exploration")
     layers = layers or TowerConfig().layers
-    out: list[LayerObservation] = []
+    observations: list[LayerObservation] = []
+    risks: list[tuple[int, bool]] = []
     left = pushes
     for tower in store.tower_outcomes(list(runs)):
         records = [p for p in tower.pushes if p.end != PushEnd.NO_ACCESS]
+        termination = tower.termination
         if left is not None:
+            if len(records) > left:
+                termination = None
             records, left = records[:left], max(left - len(records), 0)
-        out += layer_observations(records, tower.extractions, layers)
+        observations += layer_observations(records, tower.extractions, layers)
+        risks += push_risks(records, tower.extractions, layers, termination)
         if left == 0:
             break
-    return out
+    return observations, risks
 
 
 def fit_belief(
@@ -49,4 +55,5 @@ def fit_belief(
 ) -> LayerPatterns:
     """The tower belief fitted on the exploration ``runs`` (their first ``pushes`` pushes)."""
     layers = TowerConfig().layers
-    return LayerPatterns.fit(belief_observations(store, runs, pushes, layers), layers, config)
+    observations, risks = belief_observations(store, runs, pushes, layers)
+    return LayerPatterns.fit(observations, layers, config, risks)

@@ -10,7 +10,9 @@ this as a categorical distribution over a layer's eight loose/stuck patterns (le
 right), one per band of load (the blocks above the layer, in layers' worth: the tower's own
 layers above it, plus the blocks since placed on top from at or below it, less those dropped
 from above it), shrunk towards the pattern distribution of all layers; a push shows its block's
-state with a small error rate. It is fitted by EM over the first push of each block in
+state with a small error rate. Beside it, per band, the risk of a push: the chance that the
+tower falls (a block dropped, the tower toppled) on it, from the exploration towers that ended
+so. It is fitted by EM over the first push of each block in
 exploration runs (:meth:`LayerPatterns.fit`): the pushes' ends and motions and the extractions'
 ends only, never the simulation's heights. Layers are independent given their load: the blocks
 of the layer above span a layer and rest on its highest blocks whatever their own heights.
@@ -27,7 +29,7 @@ from __future__ import annotations
 import itertools
 import json
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +46,8 @@ PATTERNS = np.array(list(itertools.product((0, 1), repeat=3)), dtype=float)
 N_PATTERNS = len(PATTERNS)
 PROBS_DIMS = 2
 """A model's ``probs`` are (depth bands, patterns)."""
+DAMAGED = frozenset({"block_dropped", "tower_toppled"})
+"""Tower endings a push risks (the termination criteria's, by name)."""
 LOOSE_ENDS = frozenset({PushEnd.EXTRACTABLE, PushEnd.GOAL, PushEnd.MAX_DISTANCE, PushEnd.UNGRASPABLE})
 """Push ends that show the block slid out: it came out far enough (or the finger ran its whole
 length behind it)."""
@@ -129,16 +133,36 @@ def layer_observations(
     return [LayerObservation(depth[layer], (row[0], row[1], row[2])) for layer, row in sorted(seen.items())]
 
 
+def push_risks(
+    pushes: Sequence[PushRecord], extractions: Sequence[ExtractionRecord], layers: int, termination: str | None
+) -> list[tuple[int, bool]]:
+    """Each push of one tower that reached its block: the load on its layer then
+    (:meth:`TowerLoad.depth`), and whether the tower fell on it (the tower's last push, its run
+    ended by :data:`DAMAGED`)."""
+    out: list[tuple[int, bool]] = []
+    load = TowerLoad(layers)
+    pending = list(extractions)
+    for k, record in enumerate(pushes):
+        if record.end != PushEnd.NO_ACCESS:
+            out.append((load.depth(record.layer), k == len(pushes) - 1 and termination in DAMAGED))
+        if pending and (pending[0].layer, pending[0].position) == (record.layer, record.position):
+            load.took(pending.pop(0))
+    return out
+
+
 @dataclass(frozen=True)
 class FitConfig:
     """How :meth:`LayerPatterns.fit` fits: depth bands ``band`` layers deep from the top,
-    ``shrinkage`` layers' worth of the all-layers distribution added to each band, a
+    ``shrinkage`` layers' worth of the all-layers distribution added to each band (and
+    ``risk_shrinkage`` pushes' worth of the all-bands risk to each band's risk), a
     Beta(``error_prior``) prior on the error rate and ``min_error`` its floor (a game's pushes
     are not exploration's: the MPC retracts, the perturbation stop cuts pushes short, so no push
     is trusted beyond it), ``iterations`` of EM at most."""
 
     band: int = 3
     shrinkage: float = 4.0
+    risk_shrinkage: float = 20.0
+    """Pushes' worth of the all-bands risk added to each band's."""
     error_prior: tuple[float, float] = (2.0, 38.0)
     min_error: float = 0.02
     iterations: int = 200
@@ -160,12 +184,14 @@ class LayerPatterns:
     """The fitted model: ``probs`` (bands, 8), each band's distribution over the patterns
     (:data:`PATTERNS`), band ``b`` holding depths ``[b * band, (b + 1) * band)``; ``error`` the
     chance that a push shows the opposite of its block's state; ``layers`` of the towers it was
-    fitted on; ``layers_seen`` and ``pushes_seen`` the data; ``log_likelihood`` per observed push."""
+    fitted on; ``layers_seen`` and ``pushes_seen`` the data; ``log_likelihood`` per observed push;
+    ``risk`` (bands,) the chance that the tower falls on a push in each band (zero: unknown)."""
 
     probs: np.ndarray
     error: float
     band: int
     layers: int
+    risk: np.ndarray = field(default_factory=lambda: np.zeros(0))
     layers_seen: int = 0
     pushes_seen: int = 0
     log_likelihood: float = float("nan")
@@ -175,17 +201,25 @@ class LayerPatterns:
     def uniform(layers: int = 18, band: int = 3, error: float = 0.05) -> LayerPatterns:
         """The model of no data: every pattern equally likely at every depth (P(loose) 0.5)."""
         bands = -(-layers // band)
-        return LayerPatterns(np.full((bands, N_PATTERNS), 1.0 / N_PATTERNS), error, band, layers)
+        return LayerPatterns(np.full((bands, N_PATTERNS), 1.0 / N_PATTERNS), error, band, layers, np.zeros(bands))
 
     @staticmethod
-    def fit(observations: Sequence[LayerObservation], layers: int, config: FitConfig | None = None) -> LayerPatterns:
+    def fit(
+        observations: Sequence[LayerObservation],
+        layers: int,
+        config: FitConfig | None = None,
+        risks: Sequence[tuple[int, bool]] = (),
+    ) -> LayerPatterns:
         """EM over the layers' observations: responsibilities over the patterns, then each band's
         distribution (its responsibilities plus ``shrinkage`` of the all-layers one), the
-        all-layers distribution (Dirichlet(1)) and the error rate (its Beta prior)."""
+        all-layers distribution (Dirichlet(1)) and the error rate (its Beta prior). ``risks``:
+        each push's load and whether the tower fell on it (:func:`push_risks`), for the bands'
+        risks (the all-bands rate with a Beta(1, 1) prior, ``risk_shrinkage`` of it in each)."""
         config = config or FitConfig()
         bands = -(-layers // config.band)
+        risk = _band_risks(risks, bands, config)
         if not observations:
-            return LayerPatterns.uniform(layers, config.band)
+            return replace(LayerPatterns.uniform(layers, config.band), risk=risk)
         band_of = np.array([min(o.depth // config.band, bands - 1) for o in observations])
         shown = np.array([[v is not None for v in o.loose] for o in observations], dtype=float)  # (n, 3)
         flags = np.array([[bool(v) for v in o.loose] for o in observations], dtype=float)
@@ -226,11 +260,19 @@ class LayerPatterns:
             pushes_seen=pushes,
             log_likelihood=log_lik / max(pushes, 1),
             config=config,
+            risk=risk,
         )
+
+    def band_of(self, depth: int) -> int:
+        return min(max(depth, 0) // self.band, len(self.probs) - 1)
+
+    def risk_at(self, depth: int) -> float:
+        """The chance that the tower falls on a push of a layer under ``depth`` layers' worth."""
+        return float(self.risk[self.band_of(depth)]) if len(self.risk) else 0.0
 
     def prior(self, depth: int) -> np.ndarray:
         """The pattern distribution (8,) of a layer under ``depth`` layers' worth of blocks."""
-        return self.probs[min(max(depth, 0) // self.band, len(self.probs) - 1)]
+        return self.probs[self.band_of(depth)]
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -243,6 +285,7 @@ class LayerPatterns:
             "layers_seen": self.layers_seen,
             "pushes_seen": self.pushes_seen,
             "log_likelihood": self.log_likelihood,
+            "risk": self.risk.tolist(),
             "config": asdict(self.config),
         }
 
@@ -265,6 +308,7 @@ class LayerPatterns:
             pushes_seen=int(d.get("pushes_seen", 0)),
             log_likelihood=float(d.get("log_likelihood", float("nan"))),
             config=FitConfig(**cfg),
+            risk=np.asarray(d.get("risk", []), dtype=float),
         )
 
     def save(self, path: Path) -> Path:
@@ -275,6 +319,19 @@ class LayerPatterns:
     @staticmethod
     def load(path: Path) -> LayerPatterns:
         return LayerPatterns.from_dict(json.loads(path.read_text()))
+
+
+def _band_risks(risks: Sequence[tuple[int, bool]], bands: int, config: FitConfig) -> np.ndarray:
+    """Each band's risk: its falls plus ``risk_shrinkage`` of the all-bands rate, over its pushes
+    plus ``risk_shrinkage`` (zeros without data)."""
+    if not risks:
+        return np.zeros(bands)
+    band = np.array([min(d // config.band, bands - 1) for d, _ in risks])
+    fell = np.array([f for _, f in risks], dtype=float)
+    pooled = (fell.sum() + 1.0) / (len(fell) + 2.0)
+    counts = np.bincount(band, minlength=bands).astype(float)
+    falls = np.bincount(band, weights=fell, minlength=bands)
+    return (falls + config.risk_shrinkage * pooled) / (counts + config.risk_shrinkage)
 
 
 class TowerBelief:
@@ -307,6 +364,10 @@ class TowerBelief:
         """``block`` left its layer (``record``: placed on top, or dropped)."""
         self.removed.add(block)
         self.load.took(record)
+
+    def risk(self, block: BlockId) -> float:
+        """The chance that the tower falls on a push of ``block`` now (the model's band risk)."""
+        return self.model.risk_at(self.load.depth(block.layer))
 
     def depth(self, layer: int) -> int:
         """The load the prior of ``layer`` is taken at: at its first push (as in the fit), or now."""
@@ -342,6 +403,19 @@ class TowerBelief:
         mask = joint > 0
         total = float((joint[mask] * np.log(joint[mask] / (p_y @ p_o)[mask])).sum())
         return max(total, 0.0)
+
+    def fragile(self, block: BlockId) -> bool:
+        """Whether a push of ``block`` balances the tower on one line: taking it out would leave
+        its layer holding the layer above on its middle block alone, or its layer already rests
+        on a layer left with its middle alone (a push then rocks the layer on that line)."""
+        middle = BlockId(block.layer, Position.MIDDLE)
+        left = {BlockId(block.layer, p) for p in Position} - self.removed - {block}
+        if left == {middle}:
+            return True
+        if block.layer == 0:
+            return False
+        below = {BlockId(block.layer - 1, p) for p in Position} - self.removed
+        return below == {BlockId(block.layer - 1, Position.MIDDLE)}
 
     def unsupported(self, block: BlockId) -> bool:
         """Whether taking ``block`` out would leave its layer holding the layer above on one

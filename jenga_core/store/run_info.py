@@ -25,11 +25,13 @@ from jenga_core.store.samples import F8
 
 @dataclass(frozen=True)
 class TowerOutcome:
-    """One tower of a run: its pushes and extractions in order (records without samples)."""
+    """One tower of a run: its pushes and extractions in order (records without samples), and
+    how its run on the tower ended (None while it goes on)."""
 
     tower_id: int
     pushes: tuple[PushRecord, ...]
     extractions: tuple[ExtractionRecord, ...]
+    termination: str | None = None
 
 
 @dataclass(frozen=True)
@@ -120,8 +122,10 @@ def run_info(
 def tower_outcomes(s: Session, run_ids: list[int]) -> list[TowerOutcome]:
     """Every tower of ``run_ids`` with its pushes and extractions in order."""
     out: list[TowerOutcome] = []
-    towers = s.scalars(select(db.Tower.id).where(db.Tower.run_id.in_(run_ids)).order_by(db.Tower.id)).all()
-    for tower_id in towers:
+    towers = s.execute(
+        select(db.Tower.id, db.Tower.termination).where(db.Tower.run_id.in_(run_ids)).order_by(db.Tower.id)
+    ).all()
+    for tower_id, termination in towers:
         pushes = s.scalars(select(db.Push).where(db.Push.tower_id == tower_id).order_by(db.Push.ordinal))
         extractions = s.scalars(
             select(db.Extraction).where(db.Extraction.tower_id == tower_id).order_by(db.Extraction.id)
@@ -144,6 +148,7 @@ def tower_outcomes(s: Session, run_ids: list[int]) -> list[TowerOutcome]:
                     )
                     for e in extractions
                 ),
+                termination=termination,
             )
         )
     return out

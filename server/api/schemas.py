@@ -323,6 +323,12 @@ class ChoiceConfigIn(RequestBody):
     min_loose: float = Field(default=BeliefChoiceConfig.min_loose, ge=0, le=1, allow_inf_nan=False)
     """The P(loose) below which a block is not worth a push: the game ends when no untried block
     reaches it (0: every block is pushed in the end)."""
+    fragile_weight: float = Field(default=BeliefChoiceConfig.fragile_weight, ge=0, allow_inf_nan=False)
+    """What a push that balances the tower on one line (a layer left on its middle block) costs
+    in P(loose)."""
+    weigh_risk: bool = BeliefChoiceConfig.weigh_risk
+    """Order the blocks by P(loose) (1 - risk) / risk, the risk of a fall the belief learnt for
+    the block's load (false: by P(loose) alone)."""
 
 
 HMA_MODEL = r"^(shipped|[0-9]{1,12})$"

@@ -97,6 +97,18 @@ def add_commands(sub: Any) -> None:
         help="with --choice belief: weight (per nat) on what a push teaches about its layer "
         "(default: BeliefChoiceConfig's)",
     )
+    p.add_argument(
+        "--fragile-weight",
+        type=float,
+        default=None,
+        help="with --choice belief: what a push that balances the tower on one line costs in P(loose) "
+        "(default: BeliefChoiceConfig's)",
+    )
+    p.add_argument(
+        "--ignore-risk",
+        action="store_true",
+        help="with --choice belief: order by P(loose) alone, not by P(loose) (1 - risk) / risk",
+    )
     p.add_argument("--belief", type=Path, default=None, help="the tower belief file (default: the model folder's)")
     json_flag(p)
 
@@ -140,8 +152,11 @@ def cmd_play(args: argparse.Namespace) -> int:
     if player != "hma" and (args.robot or args.noise):
         raise SystemExit(f"jenga: the {player} player plays simulated towers on their true state (no --robot, --noise)")
     folder = resolve_model(store, args.model) if player == "hma" else None
-    if args.choice == "random" and (args.min_loose is not None or args.info_weight is not None or args.belief):
-        raise SystemExit("jenga: --min-loose, --info-weight and --belief go with --choice belief")
+    weights = (args.min_loose, args.info_weight, args.fragile_weight)
+    if args.choice == "random" and (any(w is not None for w in weights) or args.belief or args.ignore_risk):
+        raise SystemExit(
+            "jenga: --min-loose, --info-weight, --fragile-weight, --ignore-risk and --belief go with --choice belief"
+        )
     defaults = HMAConfig()
     hma = replace(
         defaults,
@@ -193,6 +208,8 @@ def _choice_config(args: argparse.Namespace) -> Any:
     return BeliefChoiceConfig(
         info_weight=base.info_weight if args.info_weight is None else args.info_weight,
         min_loose=base.min_loose if args.min_loose is None else args.min_loose,
+        fragile_weight=base.fragile_weight if args.fragile_weight is None else args.fragile_weight,
+        weigh_risk=not args.ignore_risk,
     )
 
 
@@ -220,6 +237,7 @@ def cmd_fit_belief(args: argparse.Namespace) -> int:
         "patterns": ["".join("L" if f else "s" for f in p) for p in PATTERNS],
         "probs": model.probs.tolist(),
         "p_loose": loose.tolist(),
+        "risk": model.risk.tolist(),
     }
 
     def text() -> str:
@@ -229,8 +247,11 @@ def cmd_fit_belief(args: argparse.Namespace) -> int:
             "P(loose) of left, middle, right by the load on the layer (layers of blocks above):",
         ]
         for b, row in enumerate(loose):
+            risk = f"  (a push's fall risk {model.risk[b]:.3f})" if len(model.risk) else ""
             lines.append(
-                f"  load {b * model.band:2d}-{(b + 1) * model.band - 1:2d}: " + "  ".join(f"{v:.2f}" for v in row)
+                f"  load {b * model.band:2d}-{(b + 1) * model.band - 1:2d}: "
+                + "  ".join(f"{v:.2f}" for v in row)
+                + risk
             )
         return "\n".join(lines)
 

@@ -11,6 +11,7 @@ import math
 import shutil
 import zipfile
 from collections.abc import Iterator
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from viser import BatchedMeshHandle
 
+from jenga_core.game.belief_choice import BeliefChoiceConfig
 from jenga_core.game.tower_belief import FILE_NAME, LayerPatterns
 from jenga_core.store.store import TrialStore
 from server.app import create_app
@@ -94,7 +96,7 @@ def test_a_belief_game_records_its_tower_belief_and_colours_the_live_tower(
     done = _game(client, app, {**body, "choice_config": {"info_weight": 0.5, "min_loose": 0.0}})
     run = client.get(f"/api/v1/runs/{done['run_id']}").json()
     assert run["params"]["choice"] == "belief"
-    assert run["params"]["choice_config"] == {"info_weight": 0.5, "min_loose": 0.0}
+    assert run["params"]["choice_config"] == asdict(BeliefChoiceConfig(info_weight=0.5, min_loose=0.0))
 
     rows = client.get(f"/api/v1/runs/{done['run_id']}/tower-beliefs").json()
     assert [r["pushes"] for r in rows] == list(range(PUSHES + 1)), "before the first push and after each"

@@ -24,6 +24,7 @@ from jenga_core.game.tower_belief import (
     TowerLoad,
     layer_observations,
     push_outcome,
+    push_risks,
 )
 from jenga_core.primitives.push import ConstantPush, PushPolicy, PushTap
 from jenga_core.primitives.records import ExtractionEnd, ExtractionRecord, PushEnd, PushRecord
@@ -213,3 +214,45 @@ def test_belief_calibration_scores_the_blocks_not_pushed_yet() -> None:
     felt = scored[10]["felt"]
     assert felt is not None and 0 < felt["blocks"] < scored[10]["blocks"]
     assert felt["brier"] < felt["brier_constant"], "in a felt layer the belief beats the loose fraction"
+
+
+def test_pushes_that_balance_the_tower_on_one_line_are_fragile_and_weighed_down() -> None:
+    spec = TowerSpec.sample(0)
+    model = LayerPatterns.uniform()
+    chooser = BeliefChoice(model, spec, BeliefChoiceConfig(fragile_weight=1.0))
+    left, middle, right = (BlockId(4, p) for p in Position)
+    above = BlockId(5, Position.LEFT)
+    placed = ExtractionRecord(4, 0, ExtractionEnd.PLACED, (18, 0), 0.0, 0.0)
+    assert not chooser.belief.fragile(right) and not chooser.belief.fragile(above)
+    chooser.belief.remove(left, placed)
+    assert chooser.belief.fragile(right), "the layer would be left on its middle"
+    assert not chooser.belief.fragile(middle) and chooser.belief.unsupported(middle)
+    chooser.belief.remove(right, replace(placed, position=2))
+    assert chooser.belief.fragile(above), "layer 5 rests on layer 4's middle alone"
+    rng = np.random.default_rng(0)
+    other = BlockId(7, Position.LEFT)
+    assert chooser.choose([above, other], rng) == 1, "the same P(loose), the fragile push waits"
+    assert chooser.choose([above], rng) == 0, "and is pushed when nothing else is left"
+    with pytest.raises(ValueError, match="fragile_weight"):
+        BeliefChoiceConfig(fragile_weight=-1.0)
+
+
+def test_the_fall_risk_of_a_push_is_learnt_per_load_band_and_orders_the_choice() -> None:
+    top, low = BlockId(LAYERS - 4, Position.LEFT), BlockId(2, Position.LEFT)
+    fell = [push(top, PushEnd.FORCE_LIMIT), push(low, PushEnd.FORCE_LIMIT), push(top, PushEnd.EXTRACTABLE, 0.03)]
+    risks = push_risks(fell, [], LAYERS, "tower_toppled")
+    assert risks == [(3, False), (15, False), (3, True)], "the tower fell on its last push"
+    assert not any(f for _, f in push_risks(fell, [], LAYERS, "all_explored"))
+    # towers that fall on pushes of their top layers, never below
+    risks = [(3, k % 5 == 0) for k in range(100)] + [(15, False)] * 100
+    model = LayerPatterns.fit(toy_layers(np.random.default_rng(3), 200, 0.0), LAYERS, risks=risks)
+    assert model.risk_at(3) > 0.1 and 0 < model.risk_at(15) < 0.02, "shrunk towards the pooled rate"
+    back = LayerPatterns.from_dict(model.to_dict())
+    np.testing.assert_array_equal(back.risk, model.risk)
+    # the same P(loose) (the uniform patterns), the safer band first; without the risk, either
+    flat = replace(LayerPatterns.uniform(), risk=model.risk)
+    spec = TowerSpec.sample(0)
+    rng = np.random.default_rng(0)
+    assert {BeliefChoice(flat, spec).choose([top, low], rng) for _ in range(5)} == {1}
+    plain = BeliefChoice(flat, spec, BeliefChoiceConfig(weigh_risk=False))
+    assert {plain.choose([top, low], rng) for _ in range(20)} == {0, 1}

@@ -217,6 +217,8 @@ def test_sigkill_mid_exploration_loses_at_most_the_push_in_flight(tmp_path: Path
             break
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
+    # the child may have reported more pushes before the kill landed (a loaded machine)
+    committed = max([committed, *(int(line) for line in proc.stdout.read().split())])
     store = TrialStore.open(url)
     (run,) = store.list_runs()
     assert run.status == db.RunStatus.INTERRUPTED

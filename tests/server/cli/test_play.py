@@ -4,11 +4,13 @@ driver; and ``jenga calibrate``."""
 from __future__ import annotations
 
 import shutil
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from jenga_core.game.belief_choice import BeliefChoiceConfig
 from jenga_core.robot.calibrate import DriverCalibration
 from tests.server.test_cli import one_json_object, run_jenga
 
@@ -95,7 +97,7 @@ def test_fit_belief_then_play_choosing_by_it(lab: Path) -> None:
     shown = one_json_object(run_jenga(["runs", "show", str(game["run_id"]), "--json"], lab).stdout)
     params = shown["params"]
     assert isinstance(params, dict) and params["choice"] == "belief"
-    assert params["choice_config"] == {"info_weight": 0.0, "min_loose": 0.2}
+    assert params["choice_config"] == asdict(BeliefChoiceConfig(min_loose=0.2))
     assert game["table1"]["all"]["push_tries"] <= 3
     wrong = run_jenga([*args, "--min-loose", "0.2"], lab)
     assert wrong.returncode != 0 and "--choice belief" in wrong.stderr
