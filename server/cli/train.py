@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import time
 from dataclasses import asdict, replace
@@ -45,6 +46,7 @@ def add_commands(sub: Any) -> None:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from jenga_core.experiments.train import Training, TrainRequest
+    from jenga_core.game.tower_belief import FILE_NAME as BELIEF_FILE
     from jenga_core.store.errors import StoreError
 
     store = open_store()
@@ -64,6 +66,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         monitor.close()
     if args.out is not None:
         model.save(args.out)
+        shutil.copyfile(folder / BELIEF_FILE, Path(args.out) / BELIEF_FILE)  # the belief fitted beside it
     doc = {"run_id": run_id, "model": str(folder), **asdict(trained)}
     if args.out is not None:
         doc["copy"] = str(args.out)

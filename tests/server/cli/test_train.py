@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from jenga_core.experiments.train import CONCEPTS_FIGURE
+from jenga_core.game.tower_belief import LayerPatterns
 from jenga_core.perception.segnet import load_segnet
 from jenga_core.perception.synthetic import SyntheticConfig
 from jenga_core.perception.train_segnet import TrainConfig
@@ -26,13 +27,16 @@ def _one_torch_thread() -> Iterator[None]:
     torch.set_num_threads(threads)
 
 
-def test_train_records_a_training_run_with_its_model_files(lab: Path) -> None:
-    proc = run_jenga(["train", "--iterations", "300", "--json"], lab)
+def test_train_records_a_training_run_with_its_model_files(lab: Path, tmp_path: Path) -> None:
+    proc = run_jenga(["train", "--iterations", "300", "--out", str(tmp_path / "copy"), "--json"], lab)
     assert proc.returncode == 0, proc.stderr
     doc = one_json_object(proc.stdout)
     run_id = doc["run_id"]
     model = Path(str(doc["model"]))
-    assert {p.name for p in model.iterdir()} == {"concepts.json", "dynamics.npz", "manifest.json", CONCEPTS_FIGURE}
+    files = {"concepts.json", "dynamics.npz", "manifest.json", "tower_belief.json"}
+    assert {p.name for p in model.iterdir()} == files | {CONCEPTS_FIGURE}
+    assert {p.name for p in (tmp_path / "copy").iterdir()} == files, "the copy chooses by its belief too"
+    assert LayerPatterns.load(model / "tower_belief.json").pushes_seen > 0
     counts = doc["concept_counts"]
     assert isinstance(counts, dict) and sum(counts.values()) == doc["samples"]
     shown = one_json_object(run_jenga(["runs", "show", str(run_id), "--json"], lab).stdout)
@@ -41,7 +45,7 @@ def test_train_records_a_training_run_with_its_model_files(lab: Path) -> None:
     played = run_jenga(
         [
             *("play", "--model", str(run_id), "--towers", "1", "--max-pushes", "2"),
-            *("--no-expected-max", "--inference", "hmm", "--json"),
+            *("--no-expected-max", "--inference", "hmm", "--choice", "belief", "--json"),
         ],
         lab,
     )
