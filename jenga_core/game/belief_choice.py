@@ -9,11 +9,11 @@ Every turn therefore scores each untried block by its P(loose) under the game's
 :class:`~jenga_core.game.tower_belief.TowerBelief` (plus ``info_weight`` times what its push would
 teach about the other blocks of its layer, :meth:`TowerBelief.information`), and, with
 ``weigh_risk``, by that index with the risk the belief's model learnt for the block's load band
-(:meth:`TowerBelief.risk`). A block whose
-extraction would leave its layer holding the layer above on one outer block
-(:meth:`TowerBelief.unsupported`) is never pushed: the layer above would tip over its edge. When
-no other untried block's P(loose) reaches ``min_loose``, the chooser passes and the game ends: a
-stuck block pushed scores nothing and loads the tower up to the force limit. Ties go to the game's generator.
+(:meth:`TowerBelief.risk`). A block whose extraction would leave its layer holding the layer
+above on one outer block (:meth:`TowerBelief.unsupported`) is never pushed: the layer above
+would tip over its edge. When no other untried block's P(loose) reaches ``min_loose``, the
+chooser passes and the game ends: a stuck block pushed scores nothing and loads the tower up to
+the force limit. Ties go to the game's generator.
 """
 
 from __future__ import annotations
@@ -106,8 +106,8 @@ class BeliefChoice:
 @dataclass
 class BeliefTracking(BeliefChoice):
     """The paper's random choice (the same draws as :class:`~jenga_core.game.choice.RandomChoice`,
-    so the same games) that keeps the tower belief as it goes: how well the belief predicts a
-    random-order game's pushes, and the belief shown beside a random game."""
+    so the same games) that keeps the tower belief as it goes: how well the belief predicts the
+    pushes of the paper's random-order games is measured on them."""
 
     def choose(self, untried: Sequence[BlockId], rng: np.random.Generator) -> int | None:
         return int(rng.integers(len(untried)))

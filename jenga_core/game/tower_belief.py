@@ -2,20 +2,19 @@
 exploration and updated by every push of a game.
 
 Which blocks of a layer are loose goes together: the layer above rests on a layer's highest
-blocks (REFERENCE: a block is loose when it sits below the line through its layer's two
-supporting high points), so a stuck middle means loose sides more often than not, and two loose
-sides mean a stuck middle; how much load the supports carry, and so whether a supporting block
-still slides under the force limit, grows with the weight above. :class:`LayerPatterns` models
-this as a categorical distribution over a layer's eight loose/stuck patterns (left, middle,
-right), one per band of load (the blocks above the layer, in layers' worth: the tower's own
-layers above it, plus the blocks since placed on top from at or below it, less those dropped
-from above it), shrunk towards the pattern distribution of all layers; a push shows its block's
-state with a small error rate. Beside it, per band, the risk of a push: the chance that the
-tower falls (a block dropped, the tower toppled) on it, from the exploration towers that ended
-so. It is fitted by EM over the first push of each block in
-exploration runs (:meth:`LayerPatterns.fit`): the pushes' ends and motions and the extractions'
-ends only, never the simulation's heights. Layers are independent given their load: the blocks
-of the layer above span a layer and rest on its highest blocks whatever their own heights.
+blocks, and a block below the line through the two supporting high points carries nothing. So a
+stuck middle means loose sides more often than not, and two loose sides mean a stuck middle. The
+load on the supporting blocks grows with the weight above, and with it the force a supporting
+block needs to slide. :class:`LayerPatterns` models this as a categorical distribution over a
+layer's eight loose/stuck patterns (left, middle, right), one per band of load (the blocks above
+the layer, in layers' worth: the tower's own layers above it, plus the blocks since placed on top
+from at or below it, less those dropped from above it), each shrunk towards the distribution of
+all layers; a push shows its block's state with a small error rate. Beside it, per band, is the
+risk of a push: the chance that the tower falls on it (a block dropped, the tower toppled). Both
+are fitted on exploration runs (:meth:`LayerPatterns.fit`, EM over the first push of each
+block): the pushes' ends and motions and the extractions' ends only, never the simulation's
+heights. Layers are independent given their load: the blocks of the layer above span a layer and
+rest on its highest blocks whatever their own heights.
 
 :class:`TowerBelief` is one game's belief: each playable layer's posterior over its patterns,
 updated by :meth:`TowerBelief.observe` after every push, its prior following the layer's load as
@@ -393,7 +392,6 @@ class TowerBelief:
         others = [p for p in range(3) if p != pos]
         code = (PATTERNS[:, others[0]] * 2 + PATTERNS[:, others[1]]).astype(int)
         err = self.model.error
-        total = 0.0
         joint = np.zeros((2, 4))  # P(outcome, others' pattern)
         for y in (0, 1):
             like = np.where(PATTERNS[:, pos] == y, 1.0 - err, err)

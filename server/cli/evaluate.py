@@ -28,7 +28,7 @@ def add_commands(sub: Any) -> None:
         "--resume", type=int, default=None, metavar="RUN", help="go on with an interrupted, failed or cancelled run"
     )
     p.add_argument(
-        "--methods", nargs="*", default=None, help="some of hma mixture feedforward ppo (default: the preset's)"
+        "--methods", nargs="*", default=None, help="some of hma mixture feedforward ppo belief (default: the preset's)"
     )
     p.add_argument("--attempts", type=positive_int, default=None, help="attempts a cell (default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="the evaluation's seed (default: the preset's)")

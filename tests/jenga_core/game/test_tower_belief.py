@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from jenga_core.experiments.summary import belief_calibration
-from jenga_core.game.belief_choice import BeliefChoice, BeliefChoiceConfig
+from jenga_core.game.belief_choice import BeliefChoice, BeliefChoiceConfig, BeliefTracking
 from jenga_core.game.choice import RandomChoice
 from jenga_core.game.play import GameLoop, PlayConfig, PolicyController
 from jenga_core.game.termination import Termination
@@ -256,3 +256,18 @@ def test_the_fall_risk_of_a_push_is_learnt_per_load_band_and_orders_the_choice()
     assert {BeliefChoice(flat, spec).choose([top, low], rng) for _ in range(5)} == {1}
     plain = BeliefChoice(flat, spec, BeliefChoiceConfig(weigh_risk=False))
     assert {plain.choose([top, low], rng) for _ in range(20)} == {0, 1}
+
+
+def test_belief_tracking_plays_the_random_game_and_keeps_the_belief() -> None:
+    model = LayerPatterns.fit(toy_layers(np.random.default_rng(3), 400, 0.02), LAYERS)
+    spec = TowerSpec.sample(4)
+    loose = {BlockId(layer, Position.MIDDLE) for layer in range(LAYERS - 3)}
+    played = []
+    for chooser in (RandomChoice(), BeliefTracking(model, spec)):
+        rig = TruthRig(spec, loose)
+        loop = GameLoop(rig, PolicyController(ConstantPush()), 4, PlayConfig(max_pushes=12), chooser=chooser)
+        loop.play()
+        played.append((rig.pushed, loop.record(None, 0.0, 0.0)))
+    (random_order, random_game), (tracked_order, tracked_game) = played
+    assert tracked_order == random_order, "the same draws, the same game"
+    assert not random_game.tower_beliefs and len(tracked_game.tower_beliefs) == 12 + 1
