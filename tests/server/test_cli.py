@@ -61,7 +61,7 @@ def _commands(parser: argparse.ArgumentParser, prefix: str = "jenga") -> dict[st
 
 def test_every_flag_says_what_it_means() -> None:
     commands = _commands(build_parser())
-    assert len(commands) == 25
+    assert len(commands) == 26  # fit-belief is the 26th
     silent = [
         f"{line} {action.dest}"
         for line, parser in commands.items()
