@@ -460,7 +460,9 @@ class Games:
                 for key, value in zip(PERCEPTION_KEYS, rms, strict=True):
                     self.store.log_metric(run_id, key, float(value), push, StepKind.PUSH)
         # a resettable driver's tower is a simulated one of the same seed: the oracle can play it
-        return (self._with_oracle(game) if expected is not None else game), expected
+        if expected is None:
+            return game, None
+        return self._with_oracle(replace(game, movable=self._movable.get(tower_seed))), expected
 
     def _show_estimate(
         self, estimator: BlockEstimator, keeping: KeepingPatch, *, run_id: int, push: int, step: int, sample: int
