@@ -385,6 +385,8 @@ class Games:
         return replace(game, oracle_max=ceiling.score)
 
     def _expected_max(self, tower_seed: int, phases: PushPhases | None = None) -> int | None:
+        """The tower's expected maximum (its movable playable blocks, probed; None when the request
+        skips it), keeping which blocks moved as the truth its games' belief is scored on."""
         if not self.request.expected_max:
             return None
         config = self.request.config
