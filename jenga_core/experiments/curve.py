@@ -121,7 +121,7 @@ def plot_curve(path: Path, curve: Curve, title: str | None = None) -> Path:
     ax.set_xlabel("samples (exploration; PPO: its own interaction)")
     ax.set_ylabel("consecutive extractions")
     ax.set_ylim(bottom=0)
-    ax.legend(frameon=False, fontsize=8, loc="center left")
+    ax.legend(frameon=False, fontsize=8, loc="lower right", ncol=2)
     if title:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
