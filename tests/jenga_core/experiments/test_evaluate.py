@@ -12,7 +12,7 @@ import pytest
 from sqlalchemy import update
 
 from jenga_core.experiments.cells import Ceiling, CellDocument
-from jenga_core.experiments.compute import run_cell
+from jenga_core.experiments.compute import collect_pool, run_cell
 from jenga_core.experiments.curve import CURVE_COLUMNS, summarise
 from jenga_core.experiments.evaluate import EvaluateRequest, Evaluation
 from jenga_core.experiments.figures import FIGURE_FILES
@@ -186,16 +186,15 @@ def test_a_stopped_evaluation_resumes_keeping_what_finished_and_gives_the_same_c
 def test_a_belief_cell_is_the_hma_cell_choosing_its_blocks_by_the_belief_of_its_pushes(tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'jenga.db'}"
     store = TrialStore.open(url)
-    config = replace(TINY, methods=("hma", "belief"), max_pushes=2)
-    evaluation = Evaluation(store, url, EvaluateRequest(config, workers=1), tmp_path / "evaluations")
-    evaluation.open()
-    curve, results = evaluation.run()
-    by_method = {r.cell.method: r for r in results}
-    assert by_method["belief"].cell.seed == by_method["hma"].cell.seed, "the same HMA model and controllers"
-    assert [p.budget for p in curve.of("belief")] == [12]
-    folder = run_model_folder(store, by_method["belief"].game_run)
+    config = replace(TINY, methods=("hma", "belief"), max_pushes=2, expected_max=False)
+    _, pool = collect_pool(url, 0, 0, config)
+    cells = {c.method: c for c in cells_of(config, {0: pool})}
+    assert cells["belief"].seed == cells["hma"].seed, "the same HMA model and controllers"
+    results = {m: run_cell(url, 0, c, config, tmp_path / "models") for m, c in cells.items()}
+    folder = run_model_folder(store, results["belief"].game_run)
     belief = LayerPatterns.load(folder / "tower_belief.json")
     assert 0 < belief.pushes_seen <= 12, "fitted on the pushes of the cell's 12 samples only"
-    games = store.tower_outcomes(by_method["belief"].game_run)
+    assert not (run_model_folder(store, results["hma"].game_run) / "tower_belief.json").exists()
+    games = store.tower_outcomes(results["belief"].game_run)
     assert games and all(len(g.pushes) <= 2 for g in games)
     store.close()
