@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from jenga_core.game.play import GameRecord, pushed_block, table1_counts
+from jenga_core.game.play import GameRecord, table1_counts
 from jenga_core.game.termination import Termination
 
 MIN_CI_VALUES = 2
@@ -111,7 +111,8 @@ def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any
     expected = [e for _, e in results if e is not None]
     oracle = [g.oracle_max for g in games if g.oracle_max is not None]
     with_oracle = [float(g.score) for g in games if g.oracle_max is not None]
-    tried = sum(pushed_block(p) for g in games for p in g.pushes)
+    table1 = table1_counts(games)
+    tried = table1.all.push_tries
     placed = sum(g.placed for g in games)
     samples = sum(g.n_samples for g in games)
     return {
@@ -127,8 +128,8 @@ def games_summary(results: list[tuple[GameRecord, int | None]]) -> dict[str, Any
         "fraction_of_oracle": (sum(with_oracle) / sum(oracle)) if oracle and sum(oracle) else None,
         "clean_endings": sum(g.termination not in _DAMAGED for g in games),
         "terminations": [g.termination.value for g in games],
-        "table1": asdict(table1_counts(games)),
-        "push_success": table1_counts(games).all.rate("push") if tried else None,
+        "table1": asdict(table1),
+        "push_success": table1.all.rate("push") if tried else None,
         "pushes_per_extraction": tried / placed if placed else None,
         "samples_per_extraction": samples / placed if placed else None,
         "skipped": [len(g.skipped) for g in games],

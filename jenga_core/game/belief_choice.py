@@ -67,10 +67,11 @@ class BeliefChoice:
     def __post_init__(self) -> None:
         self.belief = TowerBelief(self.model, self.spec)
 
-    def scores(self, untried: Sequence[BlockId]) -> np.ndarray:
+    def scores(self, untried: Sequence[BlockId], loose: np.ndarray | None = None) -> np.ndarray:
         """Each untried block's score (len(untried),): P(loose) plus the weighted information,
-        less the fragile weight, as the risk index when risks are weighed."""
-        loose = self.belief.loose()
+        less the fragile weight, as the risk index when risks are weighed. ``loose``: the
+        belief's :meth:`TowerBelief.loose` when the caller has it already."""
+        loose = self.belief.loose() if loose is None else loose
         score = np.array([loose[b.index] for b in untried])
         if self.config.info_weight > 0:
             score += self.config.info_weight * np.array([self.belief.information(b) for b in untried])
@@ -90,7 +91,7 @@ class BeliefChoice:
         allowed = worth & np.array([not self.belief.unsupported(b) for b in untried])
         if not allowed.any():
             return None
-        score = np.where(allowed, self.scores(untried), -np.inf)
+        score = np.where(allowed, self.scores(untried, loose), -np.inf)
         best = np.flatnonzero(score >= score.max() - TIE)
         return int(best[int(rng.integers(len(best)))])
 

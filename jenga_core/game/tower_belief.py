@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import itertools
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -109,26 +109,35 @@ class LayerObservation:
     loose: tuple[bool | None, bool | None, bool | None]
 
 
+def loaded_pushes(
+    pushes: Sequence[PushRecord], extractions: Sequence[ExtractionRecord], layers: int
+) -> Iterator[tuple[PushRecord, int]]:
+    """One tower's pushes in order, each with the load on its layer when it was pushed
+    (:meth:`TowerLoad.depth`). ``extractions`` are the tower's in order; each follows the push of
+    its block."""
+    load = TowerLoad(layers)
+    pending = list(extractions)
+    for record in pushes:
+        yield record, load.depth(record.layer)
+        if pending and (pending[0].layer, pending[0].position) == (record.layer, record.position):
+            load.took(pending.pop(0))
+
+
 def layer_observations(
     pushes: Sequence[PushRecord], extractions: Sequence[ExtractionRecord], layers: int
 ) -> list[LayerObservation]:
     """The layers one tower's pushes touched, each block's first informative push (a block is
     pushed once in a game or an exploration; a later push of it would see a changed tower), with
-    the load on the layer at its first push. ``extractions`` are the tower's in order; each
-    follows the push of its block."""
+    the load on the layer at its first push (:func:`loaded_pushes`)."""
     seen: dict[int, list[bool | None]] = {}
     depth: dict[int, int] = {}
-    load = TowerLoad(layers)
-    pending = list(extractions)
-    for record in pushes:
+    for record, load in loaded_pushes(pushes, extractions, layers):
         outcome = push_outcome(record)
         if outcome is not None:
             row = seen.setdefault(record.layer, [None, None, None])
-            depth.setdefault(record.layer, load.depth(record.layer))
+            depth.setdefault(record.layer, load)
             if row[record.position] is None:
                 row[record.position] = outcome
-        if pending and (pending[0].layer, pending[0].position) == (record.layer, record.position):
-            load.took(pending.pop(0))
     return [LayerObservation(depth[layer], (row[0], row[1], row[2])) for layer, row in sorted(seen.items())]
 
 
@@ -136,22 +145,19 @@ def push_risks(
     pushes: Sequence[PushRecord], extractions: Sequence[ExtractionRecord], layers: int, termination: str | None
 ) -> list[tuple[int, bool]]:
     """Each push of one tower that reached its block: the load on its layer then
-    (:meth:`TowerLoad.depth`), and whether the tower fell on it (the tower's last push, its run
+    (:func:`loaded_pushes`), and whether the tower fell on it (the tower's last push, its run
     ended by :data:`DAMAGED`)."""
-    out: list[tuple[int, bool]] = []
-    load = TowerLoad(layers)
-    pending = list(extractions)
-    for k, record in enumerate(pushes):
-        if record.end != PushEnd.NO_ACCESS:
-            out.append((load.depth(record.layer), k == len(pushes) - 1 and termination in DAMAGED))
-        if pending and (pending[0].layer, pending[0].position) == (record.layer, record.position):
-            load.took(pending.pop(0))
-    return out
+    last = len(pushes) - 1
+    return [
+        (load, k == last and termination in DAMAGED)
+        for k, (record, load) in enumerate(loaded_pushes(pushes, extractions, layers))
+        if record.end != PushEnd.NO_ACCESS
+    ]
 
 
 @dataclass(frozen=True)
 class FitConfig:
-    """How :meth:`LayerPatterns.fit` fits: depth bands ``band`` layers deep from the top,
+    """How :meth:`LayerPatterns.fit` fits: bands of load ``band`` layers' worth wide,
     ``shrinkage`` layers' worth of the all-layers distribution added to each band (and
     ``risk_shrinkage`` pushes' worth of the all-bands risk to each band's risk), a
     Beta(``error_prior``) prior on the error rate and ``min_error`` its floor (a game's pushes
